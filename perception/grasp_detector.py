@@ -1,0 +1,228 @@
+"""Model-free 6-DoF parallel-jaw grasp detection on a masked point cloud.
+
+Candidates: at sampled surface anchors, approach along the inward normal and along the
+camera ray, rotate the closing direction about the approach, and push the grasp centre
+into the object by a few depths. Stage 1 (object points only): the pads' closing region
+gives the width and re-centres the grasp between the outermost contacts; antipodal
+quality = how well the contact normals oppose each other along the closing line. Stage 2
+(best candidates only): reject those whose fingers, palm or approach corridor hit the
+scene or the object, or that would squeeze scene points. Then score, threshold and NMS.
+Every stage is one batched numpy operation over candidates x points.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import EmptyCloudError
+from .grasp_group import GraspGroup
+from .gripper import GripperGeometry
+from .pointcloud import crop_ball, estimate_normals, voxel_downsample
+
+__all__ = ["GraspDetectorConfig", "AntipodalGraspDetector"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GraspDetectorConfig:
+    """Parameters of :class:`AntipodalGraspDetector`."""
+
+    gripper: GripperGeometry = field(default_factory=GripperGeometry)
+    """Gripper dimensions (2F-85-like by default)."""
+    object_voxel_m: float = 0.005
+    """Voxel size of the target cloud."""
+    scene_voxel_m: float = 0.006
+    """Voxel size of the scene cloud used for collisions."""
+    normal_neighbours: int = 12
+    """Neighbours of the PCA normal estimate."""
+    num_anchors: int = 48
+    """Surface points at which candidates are generated."""
+    num_rotations: int = 6
+    """Closing directions per approach, spread over [0, pi)."""
+    centre_depths_m: tuple[float, ...] = (0.01, 0.02, 0.03)
+    """How far the grasp centre is pushed into the surface from the anchor."""
+    fingertip_depth_m: float = 0.02
+    """Fingertip reach past the grasp centre (graspnetAPI ``depth``)."""
+    width_margin_m: float = 0.005
+    """Clearance added on each side of the outermost contacts."""
+    contact_band_m: float = 0.004
+    """Points within this distance of the outermost contact count as that contact."""
+    min_inner_points: int = 8
+    """Target points needed between the pads."""
+    friction_coefficient: float = 0.8
+    """Contact friction; a contact normal outside the friction cone about the closing line
+    scores 0, one on the line scores 1 (linear in the cosine in between)."""
+    occluded_side_prior: float = 0.4
+    """Quality given to a contact whose surface faces the camera (its true contact face is
+    unseen from a single view, e.g. the top edge of a box)."""
+    approach_weight: float = 0.5
+    """Share of the score that rewards approaching along the camera ray."""
+    min_score: float = 0.2
+    """Grasps below this score are dropped ("no grasp" rather than a bad one)."""
+    max_scene_points_inside: int = 2
+    """Candidates with more non-target points between the pads are rejected."""
+    stage2_candidates: int = 256
+    """Candidates passed to the collision check."""
+    nms_translation_m: float = 0.02
+    """NMS translation threshold."""
+    nms_rotation_rad: float = float(np.deg2rad(30.0))
+    """NMS rotation threshold."""
+    max_grasps: int = 50
+    """Grasps returned at most."""
+    seed: int = 0
+    """Seed of the anchor sampling (the detector is deterministic for a given cloud)."""
+
+
+def _to_gripper_frames(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Points in every candidate's gripper frame with one GEMM, float32.
+
+    Args:
+        points: Shape: (N, 3).
+        R: Candidate rotations (columns = gripper axes). Shape: (C, 3, 3).
+        t: Candidate centres. Shape: (C, 3).
+
+    Returns:
+        local: ``(p - t_c) @ R_c``. Shape: (C, N, 3).
+    """
+    c = R.shape[0]
+    flat = R.transpose(1, 0, 2).reshape(3, 3 * c).astype(np.float32)  # [k, (c, j)]
+    local = (points.astype(np.float32) @ flat).reshape(-1, c, 3).transpose(1, 0, 2)
+    offset = np.einsum("ck,ckj->cj", t, R).astype(np.float32)
+    return local - offset[:, None, :]
+
+
+def _orthonormal_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors orthogonal to each row of ``a`` (Shape: (N, 3))."""
+    helper = np.where(np.abs(a[:, [0]]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    u = np.cross(a, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return u, np.cross(a, u)
+
+
+class AntipodalGraspDetector:
+    """Geometric grasp detector; outputs graspnetAPI grasps in the input (camera) frame."""
+
+    def __init__(self, config: GraspDetectorConfig | None = None):
+        self.config = config or GraspDetectorConfig()
+
+    def detect(self, object_points: np.ndarray, scene_points: np.ndarray | None = None,
+               viewpoint: np.ndarray | None = None, object_id: int = -1) -> GraspGroup:
+        """Grasps on the target.
+
+        Args:
+            object_points: Target cloud, camera frame, metres. Shape: (N, 3).
+            scene_points: Non-target points (support, clutter) for collisions. Shape: (S, 3).
+            viewpoint: Camera centre in the cloud frame (origin by default). Shape: (3,).
+            object_id: Written into the grasps' ``object_id`` column.
+
+        Returns:
+            Grasps sorted by score after NMS; empty when none is collision-free and good
+            enough.
+
+        Raises:
+            EmptyCloudError: If the target cloud is too small to estimate normals.
+        """
+        c, g = self.config, self.config.gripper
+        vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, float)
+        obj = voxel_downsample(np.asarray(object_points, float), c.object_voxel_m)
+        if obj.shape[0] < max(c.min_inner_points, 10):
+            raise EmptyCloudError(f"target cloud has {obj.shape[0]} points after down-sampling")
+        normals, _ = estimate_normals(obj, c.normal_neighbours, vp)
+        centroid = obj.mean(axis=0)
+        reach = float(np.max(np.linalg.norm(obj - centroid, axis=1))) + g.max_width_m + g.approach_clearance_m
+        scene = np.zeros((0, 3)) if scene_points is None or len(scene_points) == 0 else \
+            voxel_downsample(crop_ball(np.asarray(scene_points, float), centroid, reach), c.scene_voxel_m)
+
+        R, t = self._candidates(obj, normals, vp)
+        R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, t)
+        if len(t) == 0:
+            return GraspGroup()
+        view = t - vp
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        approach_align = np.clip(np.einsum("ij,ij->i", R[:, :, 0], view), 0.0, 1.0)
+        score = quality * ((1.0 - c.approach_weight) + c.approach_weight * approach_align)
+        keep = score >= c.min_score
+        order = np.argsort(-score[keep])[: c.stage2_candidates]
+        R, t, width, score = (x[keep][order] for x in (R, t, width, score))
+        if len(t) == 0:
+            return GraspGroup()
+        free = self._collision_free(obj, scene, R, t, width)
+        n = int(free.sum())
+        if n == 0:
+            logger.debug("all %d grasp candidates collide", len(t))
+            return GraspGroup()
+        grasps = GraspGroup.from_components(score[free], width[free], np.full(n, g.finger_height_m),
+                                            np.full(n, c.fingertip_depth_m), R[free], t[free], object_id)
+        return grasps.nms(c.nms_translation_m, c.nms_rotation_rad)[: c.max_grasps]
+
+    def _candidates(self, obj: np.ndarray, normals: np.ndarray, vp: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate rotations (C, 3, 3) and centres (C, 3)."""
+        c = self.config
+        rng = np.random.default_rng(c.seed)
+        k = min(c.num_anchors, obj.shape[0])
+        idx = rng.choice(obj.shape[0], size=k, replace=False)
+        p, n = obj[idx], normals[idx]
+        ray = p - vp
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        approaches = np.concatenate([-n, ray], axis=0)  # (2k, 3)
+        anchors = np.concatenate([p, p], axis=0)
+        u, w = _orthonormal_basis(approaches)
+        theta = np.arange(c.num_rotations) * np.pi / c.num_rotations
+        closing = np.cos(theta)[None, :, None] * u[:, None] + np.sin(theta)[None, :, None] * w[:, None]
+        a = np.broadcast_to(approaches[:, None], closing.shape)
+        R = np.stack([a, closing, np.cross(a, closing)], axis=-1).reshape(-1, 3, 3)  # columns
+        depths = np.asarray(c.centre_depths_m)
+        t = anchors[:, None, None] + depths[None, None, :, None] * a[:, :, None]  # (2k, r, d, 3)
+        R = np.repeat(R, len(depths), axis=0)
+        return R, t.reshape(-1, 3)
+
+    def _fit_width_and_quality(self, obj, normals, vp, R, t):
+        """Stage 1: width, re-centring and antipodal quality from the target points alone."""
+        c, g = self.config, self.config.gripper
+        local = _to_gripper_frames(obj, R, t)  # (C, N, 3)
+        x, y, z = local[..., 0], local[..., 1], local[..., 2]
+        slab = (np.abs(z) < g.finger_height_m / 2) & (x > c.fingertip_depth_m - g.finger_length_m) \
+            & (x < c.fingertip_depth_m) & (np.abs(y) < g.max_width_m / 2 + g.finger_thickness_m)
+        count = slab.sum(axis=1)
+        y_min = np.where(slab, y, np.inf).min(axis=1)
+        y_max = np.where(slab, y, -np.inf).max(axis=1)
+        ok = count >= c.min_inner_points
+        y_min, y_max = np.where(ok, y_min, 0.0), np.where(ok, y_max, 0.0)
+        width = y_max - y_min + 2 * c.width_margin_m
+        # The target must end inside the opening: points in the outer finger-thickness band of
+        # the search window mean it continues beyond the fingers' reach.
+        ok &= (width <= g.max_width_m) & (y_max < g.max_width_m / 2) & (y_min > -g.max_width_m / 2)
+        # contact normals in the gripper frame: y component tells alignment with closing
+        n_y = (R[:, :, 1] @ normals.T).astype(np.float32)  # (C, N)
+        view_dir = obj - vp
+        view_dir /= np.linalg.norm(view_dir, axis=1, keepdims=True)
+        facing = np.clip(-np.einsum("nk,nk->n", normals, view_dir), 0.0, 1.0)[None]
+        cos_cone = float(np.cos(np.arctan(c.friction_coefficient)))
+        side_q = []
+        for sign, extreme in ((-1.0, y_min), (1.0, y_max)):
+            band = slab & (np.abs(y - extreme[:, None]) <= c.contact_band_m)
+            align = np.clip((sign * n_y - cos_cone) / (1.0 - cos_cone), 0.0, 1.0)
+            q = np.maximum(align, c.occluded_side_prior * facing)
+            side_q.append(np.where(band, q, 0.0).sum(axis=1) / np.maximum(band.sum(axis=1), 1))
+        quality = np.minimum(side_q[0], side_q[1])
+        shift = 0.5 * (y_min + y_max)
+        t_new = t + np.where(ok, shift, 0.0)[:, None] * R[:, :, 1]
+        width = np.clip(width, g.min_width_m, None)
+        return R[ok], t_new[ok], width[ok], quality[ok]
+
+    def _collision_free(self, obj, scene, R, t, width) -> np.ndarray:
+        """Stage 2: no point in fingers / palm / corridor, no scene point between the pads."""
+        c, g = self.config, self.config.gripper
+        depth = np.full(len(t), c.fingertip_depth_m)
+        hit_obj, _ = g.collision_and_inner(_to_gripper_frames(obj, R, t), width, depth)
+        free = ~hit_obj.any(axis=1)
+        if scene.shape[0]:
+            local = _to_gripper_frames(scene, R, t)
+            hit, inner = g.collision_and_inner(local, width, depth)
+            free &= ~hit.any(axis=1) & (inner.sum(axis=1) <= c.max_scene_points_inside)
+        return free

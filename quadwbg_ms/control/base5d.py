@@ -1,0 +1,90 @@
+"""The ``base_5d`` controller: a 5D command drives the trunk through virtual joints.
+
+Action ``[vx, vy, yaw_rate, height, pitch]``: body-frame planar velocities (m/s), yaw rate
+(rad/s), absolute trunk height (m) and pitch (rad, positive nose down). Each control step:
+
+    c_applied <- c_applied + (1 - exp(-dt / tau)) * (c - c_applied)     (first-order lag)
+    yaw       <- yaw + omega * dt;  [x, y] <- [x, y] + R(yaw) [vx, vy] * dt
+    z, pitch  <- c_applied height, pitch
+
+plus optional Gaussian tracking noise; the virtual joints follow these targets with a stiff
+PD drive and the legs are posed for the applied height and pitch (``robot.legs``). ``tau``
+and the noise are the parameters fitted to the legged controller's measured tracking.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController, PDJointPosControllerConfig
+
+from quadwbg_ms.robot import spec
+from quadwbg_ms.robot.legs import leg_qpos
+
+COMMAND_LOW = np.array([-0.8, -0.5, -1.0, spec.BODY_HEIGHT_RANGE_M[0], spec.BODY_PITCH_RANGE_RAD[0]], np.float32)
+COMMAND_HIGH = np.array([0.8, 0.5, 1.0, spec.BODY_HEIGHT_RANGE_M[1], spec.BODY_PITCH_RANGE_RAD[1]], np.float32)
+"""Bounds of the 5D command: vx, vy (m/s), yaw rate (rad/s), height (m), pitch (rad)."""
+
+
+class Base5DController(PDJointPosController):
+    """Integrates the lagged 5D command into virtual-joint and leg targets. Batched over envs."""
+
+    config: "Base5DControllerConfig"
+
+    def _initialize_action_space(self):
+        self.single_action_space = spaces.Box(COMMAND_LOW, COMMAND_HIGH, dtype=np.float32)
+
+    def reset(self):
+        super().reset()
+        n = self.qpos.shape[0]
+        nominal = torch.tensor([0.0, 0.0, 0.0, spec.NOMINAL_BASE_HEIGHT_M, 0.0], device=self.device)
+        if getattr(self, "applied_command", None) is None:
+            self.applied_command = nominal.repeat(n, 1)
+        else:
+            mask = self.scene._reset_mask
+            self.applied_command[mask] = torch.cat(
+                [torch.zeros_like(self.qpos[mask, :3]), self.qpos[mask, 2:3], self.qpos[mask, 4:5]], dim=1)
+
+    def set_action(self, action):
+        action = self._preprocess_action(action)
+        dt = 1.0 / self._control_freq
+        alpha = 1.0 - float(np.exp(-dt / self.config.lag_tau_s))
+        self.applied_command = self.applied_command + alpha * (action - self.applied_command)
+        cmd = self.applied_command
+        if self.config.noise_std is not None:
+            cmd = cmd + torch.randn_like(cmd) * torch.as_tensor(self.config.noise_std, device=self.device)
+        q = self.qpos
+        yaw = q[:, 3] + cmd[:, 2] * dt
+        c, s = torch.cos(q[:, 3]), torch.sin(q[:, 3])
+        x = q[:, 0] + (c * cmd[:, 0] - s * cmd[:, 1]) * dt
+        y = q[:, 1] + (s * cmd[:, 0] + c * cmd[:, 1]) * dt
+        legs = leg_qpos(cmd[:, 3], cmd[:, 4])
+        self._target_qpos = torch.cat([torch.stack([x, y, cmd[:, 3], yaw, cmd[:, 4]], dim=1), legs], dim=1)
+        self.set_drive_targets(self._target_qpos)
+
+    def get_state(self) -> dict:
+        return {"applied_command": self.applied_command}
+
+    def set_state(self, state: dict):
+        self.applied_command = state["applied_command"]
+
+
+@dataclass
+class Base5DControllerConfig(PDJointPosControllerConfig):
+    """Config of :class:`Base5DController` (joints: the 5 virtual joints, then the 12 legs)."""
+
+    joint_names: list[str] = field(default_factory=list)
+    lower: None = None
+    upper: None = None
+    stiffness: float = 1e6
+    damping: float = 2e4
+    force_limit: float = 1e6
+    normalize_action: bool = False
+    lag_tau_s: float = 0.15
+    """Time constant of the first-order lag between command and applied command (s)."""
+    noise_std: tuple[float, float, float, float, float] | None = None
+    """Std of the tracking noise per command dimension; None = noiseless."""
+    controller_cls = Base5DController

@@ -1,0 +1,54 @@
+"""Settings of the reachability map: resolution, sampling budget, IK completion, collision."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+
+from quadwbg_ms.reach.collision import CollisionConfig
+from quadwbg_ms.reach.ik import IKConfig
+from quadwbg_ms.robot import spec
+
+RM_FORMAT_VERSION = 1
+"""Bump when the build or the file layout changes (invalidates caches)."""
+
+
+@dataclass(frozen=True)
+class RMConfig:
+    """How the reachability map (RM) of the arm in the body frame is built.
+
+    The RM holds, for every voxel of a position grid and every orientation of a near-uniform
+    SO(3) set, whether some pose in that bin has an IK solution within the joint limits and
+    free of collision with the body. A voxel's reachability index is the fraction of its
+    orientation bins that are reachable (Zacharias et al. 2007; Vahrenkamp et al. 2013).
+    """
+
+    voxel_size_m: float = 0.05
+    """Edge of the position voxels (m)."""
+    num_orientations: int = 128
+    """Orientation bins per voxel (super-Fibonacci set on SO(3); 128 bins: ~30 deg covering radius)."""
+    ee_frame: str = spec.TCP_LINK
+    """Frame whose poses the RM holds: ``tcp`` (grasping) or ``camera_link`` (tracking sphere)."""
+    num_samples: int = 12_000_000
+    """Joint configurations drawn uniformly within the limits for FK sampling."""
+    batch_size: int = 262_144
+    """Configurations per FK batch."""
+    ik_rounds: int = 2
+    """Rounds of IK completion (each may seed the next from the bins it filled)."""
+    ik_orientation_neighbours: int = 6
+    """A missed bin is tried when one of this many nearest orientations in its voxel is reachable."""
+    ik_max_candidates: int = 1_500_000
+    """Cap on IK problems per round (the most promising bins first, by reachable neighbours)."""
+    ik: IKConfig = field(default_factory=lambda: IKConfig(max_iters=30))
+    """Batched DLS IK used for completion."""
+    collision: CollisionConfig = field(default_factory=CollisionConfig)
+    """Arm-body collision model."""
+    seed: int = 0
+    """Random seed of the sampler."""
+
+    def key(self, description_hash: str) -> str:
+        """Cache key: robot description hash + these settings + the format version."""
+        payload = json.dumps({"desc": description_hash, "cfg": asdict(self), "v": RM_FORMAT_VERSION},
+                             sort_keys=True)
+        return hashlib.sha256(payload.encode()).hexdigest()[:16]

@@ -1,0 +1,1 @@
+"""quadwbg_ms/rl."""

@@ -1,0 +1,14 @@
+"""ManiSkill tasks of QuadWBG-MS, registered in ManiSkill's registry on import.
+
+| id | what |
+|---|---|
+| ``QuadWBG-PickUp-v1`` | whole-body pick-up of one of 34 objects from the floor or a support |
+"""
+
+from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ, LOW_LEVEL_STEPS_PER_HIGH_LEVEL, SIM_FREQ_HZ, QuadWBGBaseEnv
+from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M, PickUpEnv
+
+TASK_IDS = ("QuadWBG-PickUp-v1",)
+
+__all__ = ["CONTROL_FREQ_HZ", "LOW_LEVEL_STEPS_PER_HIGH_LEVEL", "SIM_FREQ_HZ", "SUPPORT_HEIGHTS_M", "TASK_IDS",
+           "PickUpEnv", "QuadWBGBaseEnv"]

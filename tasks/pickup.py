@@ -1,0 +1,271 @@
+"""QuadWBG-PickUp-v1: whole-body pick-up of one object from the floor or a support."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.actor import Actor
+from mani_skill.utils.structs.pose import Pose
+
+from quadwbg_ms.objects import CATEGORIES, TRANSPARENT_CATEGORIES, load_catalog, names_in_category
+from quadwbg_ms.paths import objects_dir
+from quadwbg_ms.tasks.base import LOW_LEVEL_STEPS_PER_HIGH_LEVEL, QuadWBGBaseEnv, _check_choice
+
+SUPPORT_HEIGHTS_M = (0.0, 0.3, 0.75, 1.0)
+"""Floor, box, table, shelf (the paper's reachability ablation heights)."""
+SUPPORT_FOOTPRINTS_M = {0.3: (0.40, 0.40), 0.75: (0.60, 1.00), 1.0: (0.40, 0.80)}
+"""Depth (towards the robot) and width of each support box."""
+HIGH_LEVEL_EPISODE_STEPS = 150
+HIDDEN_Z_M = -10.0
+
+
+@dataclass(frozen=True)
+class PickUpRewardWeights:
+    """Weights of the dense pick-up reward terms (the planner issue adds GORM/VBC terms)."""
+
+    tcp_to_object: float = 1.0
+    grasped: float = 1.0
+    lifted: float = 2.0
+    fallen: float = -2.0
+
+
+def tcp_to_object_tanh(distance_m: torch.Tensor, scale_per_m: float = 5.0) -> torch.Tensor:
+    """1 - tanh(scale * d): 1 at contact, -> 0 far away. Shape: (N,)"""
+    return 1.0 - torch.tanh(scale_per_m * distance_m)
+
+
+def lift_progress(height_gain_m: torch.Tensor, target_m: float) -> torch.Tensor:
+    """Fraction of the required lift achieved, clipped to [0, 1]. Shape: (N,)"""
+    return (height_gain_m / target_m).clamp(0.0, 1.0)
+
+
+@register_env("QuadWBG-PickUp-v1", max_episode_steps=HIGH_LEVEL_EPISODE_STEPS * LOW_LEVEL_STEPS_PER_HIGH_LEVEL)
+class PickUpEnv(QuadWBGBaseEnv):
+    """**Task Description:**
+    The B1 + Z1 must pick up one object with its parallel gripper: walk to it, grasp it and lift
+    it. This is the VBC benchmark setting that QuadWBG follows (34 objects in 7 categories).
+
+    **Randomizations:**
+    - robot planar position uniform in [-0.5, 0.5]^2 m, heading uniform in [-pi, pi]
+    - object 1.5-3.0 m from the robot in a uniformly random direction, yaw uniform
+    - object instance: chosen per env at reconfiguration from ``object_category`` /
+      ``object_id`` (use ``reconfiguration_freq=1`` for a new instance every episode)
+    - support height from {0, 0.3, 0.75, 1.0} m (floor, box, table, shelf) or ``random``;
+      the object lies on the support's top, away from its edges
+
+    **Success Conditions:**
+    - the object is raised more than ``lift_height_m`` (0.35 m) above its resting height
+      with the TCP within ``tcp_distance_m`` (0.1 m) of the object's centre, held for
+      ``hold_steps`` (25) consecutive low-level steps, within 150 high-level steps
+      (1200 env steps at 50 Hz). ``fallen`` reports a robot whose trunk fell or tipped.
+
+    Args:
+        object_category: one of the 7 categories, or None for any.
+        object_id: an instance name (see ``quadwbg_ms.objects.OBJECT_SPECS``), or None.
+        object_path: a user mesh prepared by ``quadwbg_ms.objects.prepare_user_object``
+            (folder) or a mesh file (OBJ/STL/GLB), instead of the object set.
+        transparent: render the object with a glass-like transparent, specular material
+            (bottles and cups only).
+        support_height: 0, 0.3, 0.75, 1.0 or ``"random"``.
+        lift_height_m, tcp_distance_m, hold_steps: the success thresholds.
+    """
+
+    def __init__(self, *args, object_category: str | None = None, object_id: str | None = None,
+                 object_path: str | None = None, transparent: bool = False, support_height="random",
+                 lift_height_m: float = 0.35, tcp_distance_m: float = 0.1, hold_steps: int = 25, **kwargs):
+        self.object_names, self.object_dirs = self._resolve_objects(object_category, object_id, object_path,
+                                                                    transparent)
+        if support_height != "random":
+            _check_choice("support_height", support_height, SUPPORT_HEIGHTS_M)
+        for name, value in dict(lift_height_m=lift_height_m, tcp_distance_m=tcp_distance_m,
+                                hold_steps=hold_steps).items():
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        self.transparent = transparent
+        self.support_height = support_height
+        self.lift_height_m = float(lift_height_m)
+        self.tcp_distance_m = float(tcp_distance_m)
+        self.hold_steps = int(hold_steps)
+        self.reward_weights = PickUpRewardWeights()
+        super().__init__(*args, **kwargs)
+
+    @staticmethod
+    def _resolve_objects(category, object_id, object_path, transparent) -> tuple[list[str], list[Path]]:
+        if object_path is not None:
+            from quadwbg_ms.objects import prepare_user_object
+
+            path = Path(object_path)
+            folder = path if path.is_dir() else prepare_user_object(path)
+            if not (folder / "meta.json").exists():
+                raise ValueError(f"object_path={object_path!r} is neither a mesh file nor a prepared object folder")
+            return [folder.name], [folder]
+        if category is not None:
+            _check_choice("object_category", category, CATEGORIES)
+        names = names_in_category(category) if category is not None else [
+            n for c in CATEGORIES for n in names_in_category(c)]
+        if object_id is not None:
+            _check_choice("object_id", object_id, names)
+            names = [object_id]
+        catalog = load_catalog()
+        if transparent:
+            names = [n for n in names if catalog[n]["category"] in TRANSPARENT_CATEGORIES]
+            if not names:
+                raise ValueError(f"transparent=True needs a category in {TRANSPARENT_CATEGORIES}; "
+                                 f"got object_category={category!r}, object_id={object_id!r}")
+        return names, [objects_dir() / n for n in names]
+
+    # ------------------------------------------------------------------ scene
+
+    def _load_task_scene(self, options: dict):
+        self._load_objects()
+        self.supports = {}
+        for height, (depth, width) in SUPPORT_FOOTPRINTS_M.items():
+            builder = self.scene.create_actor_builder()
+            half = [depth / 2, width / 2, height / 2]
+            builder.add_box_collision(half_size=half)
+            builder.add_box_visual(half_size=half, material=sapien.render.RenderMaterial(
+                base_color=[0.55, 0.42, 0.3, 1.0], roughness=0.8))
+            builder.initial_pose = sapien.Pose(p=[0, 0, HIDDEN_Z_M])
+            self.supports[height] = builder.build_kinematic(name=f"support_{height:.2f}m")
+
+    def _load_objects(self):
+        import json
+
+        choice = self._batched_episode_rng.choice(len(self.object_names), replace=True)
+        objs, halves, categories = [], [], []
+        pad = sapien.physx.PhysxMaterial(static_friction=1.0, dynamic_friction=1.0, restitution=0.0)
+        for i, k in enumerate(np.atleast_1d(choice)):
+            folder = self.object_dirs[int(k)]
+            meta = json.loads((folder / "meta.json").read_text())
+            builder = self.scene.create_actor_builder()
+            for part in sorted(folder.glob("collision_*.obj")):
+                builder.add_convex_collision_from_file(str(part), material=pad, density=meta["density_kg_m3"])
+            builder.add_visual_from_file(str(folder / "visual.obj"), material=self._object_material(meta))
+            builder.initial_pose = sapien.Pose(p=[0, 0, 2.0 + i])
+            builder.set_scene_idxs([i])
+            actor = builder.build(name=f"object-{i}")
+            self.remove_from_state_dict_registry(actor)
+            objs.append(actor)
+            halves.append(meta["extents_m"][2] / 2)
+            categories.append(CATEGORIES.index(meta["category"]) if meta["category"] in CATEGORIES else -1)
+        self.object = Actor.merge(objs, name="object")
+        self.add_to_state_dict_registry(self.object)
+        self.object_half_height_m = torch.tensor(halves, device=self.device)
+        self.object_category_idx = torch.tensor(categories, device=self.device)
+        self.object_instance = [self.object_names[int(k)] for k in np.atleast_1d(choice)]
+
+    def _object_material(self, meta: dict) -> sapien.render.RenderMaterial:
+        if self.transparent:
+            return sapien.render.RenderMaterial(base_color=[0.9, 0.95, 1.0, 0.15], roughness=0.02, metallic=0.0,
+                                                transmission=1.0, ior=1.5, specular=1.0)
+        return sapien.render.RenderMaterial(base_color=meta["rgba"], roughness=0.6, metallic=0.0)
+
+    # ------------------------------------------------------------------ episodes
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        with torch.device(self.device):
+            b = len(env_idx)
+            robot_xy = (torch.rand(b, 2) - 0.5)
+            robot_yaw = (torch.rand(b) * 2 - 1) * torch.pi
+            self.reset_robot(env_idx, robot_xy, robot_yaw)
+
+            if self.support_height == "random":
+                heights = torch.tensor(SUPPORT_HEIGHTS_M)[torch.randint(len(SUPPORT_HEIGHTS_M), (b,))]
+            else:
+                heights = torch.full((b,), float(self.support_height))
+            direction = (torch.rand(b) * 2 - 1) * torch.pi
+            distance = 1.5 + 1.5 * torch.rand(b)
+            centre = robot_xy + distance[:, None] * torch.stack([torch.cos(direction), torch.sin(direction)], 1)
+            obj_xy = centre.clone()
+            for height, (depth, width) in SUPPORT_FOOTPRINTS_M.items():
+                here = torch.isclose(heights, torch.tensor(height))
+                u = (torch.rand(b) * 2 - 1) * (depth / 2 - 0.12)
+                v = (torch.rand(b) * 2 - 1) * (width / 2 - 0.12)
+                c, s = torch.cos(direction), torch.sin(direction)
+                offset = torch.stack([c * u - s * v, s * u + c * v], 1)
+                obj_xy = torch.where(here[:, None], centre + offset, obj_xy)
+                p = torch.zeros(b, 3)
+                p[:, :2] = centre
+                p[:, 2] = torch.where(here, torch.tensor(height / 2), torch.tensor(HIDDEN_Z_M))
+                q = torch.stack([torch.cos(direction / 2), torch.zeros(b), torch.zeros(b), torch.sin(direction / 2)], 1)
+                self.supports[height].set_pose(Pose.create_from_pq(p, q))
+            obj_p = torch.zeros(b, 3)
+            obj_p[:, :2] = obj_xy
+            obj_p[:, 2] = heights + 0.002
+            yaw = (torch.rand(b) * 2 - 1) * torch.pi
+            obj_q = torch.stack([torch.cos(yaw / 2), torch.zeros(b), torch.zeros(b), torch.sin(yaw / 2)], 1)
+            self.object.set_pose(Pose.create_from_pq(obj_p, obj_q))
+            rig_p = torch.zeros(b, 3)
+            rig_p[:, :2] = (robot_xy + obj_xy) / 2
+            rig_yaw = direction + torch.pi / 4 + torch.pi / 2
+            self.camera_rig.set_pose(Pose.create_from_pq(rig_p, torch.stack(
+                [torch.cos(rig_yaw / 2), torch.zeros(b), torch.zeros(b), torch.sin(rig_yaw / 2)], 1)))
+            self.object.set_linear_velocity(torch.zeros(b, 3))
+            self.object.set_angular_velocity(torch.zeros(b, 3))
+
+            if not hasattr(self, "object_rest_z"):
+                n = self.num_envs
+                self.object_rest_z = torch.zeros(n)
+                self.support_height_m = torch.zeros(n)
+                self._hold_counter = torch.zeros(n, dtype=torch.int32)
+                self._last_counted_step = torch.full((n,), -1, dtype=torch.int32)
+            self.object_rest_z[env_idx] = obj_p[:, 2]
+            self.support_height_m[env_idx] = heights
+            self._hold_counter[env_idx] = 0
+            self._last_counted_step[env_idx] = -1
+
+    # ------------------------------------------------------------------ evaluation
+
+    def object_centre(self) -> torch.Tensor:
+        """World position of the object's bounding-box centre. Shape: (N, 3)"""
+        offset = torch.zeros(self.num_envs, 3, device=self.device)
+        offset[:, 2] = self.object_half_height_m
+        return (self.object.pose * Pose.create_from_pq(offset)).p
+
+    def evaluate(self):
+        centre = self.object_centre()
+        tcp_dist = torch.linalg.norm(self.agent.tcp_pose().p - centre, dim=1)
+        height_gain = self.object.pose.p[:, 2] - self.object_rest_z
+        is_grasped = self.agent.is_grasping(self.object)
+        lifted = (height_gain > self.lift_height_m) & (tcp_dist < self.tcp_distance_m)
+        steps = self.elapsed_steps.to(torch.int32)
+        new_step = steps != self._last_counted_step
+        self._hold_counter = torch.where(lifted, self._hold_counter + new_step.int(), torch.zeros_like(self._hold_counter))
+        self._last_counted_step = steps
+        fallen = self.agent.is_fallen()
+        return dict(
+            success=(self._hold_counter >= self.hold_steps) & ~fallen,
+            is_grasped=is_grasped,
+            lifted=lifted,
+            fallen=fallen,
+            fail=fallen,
+            tcp_to_object_m=tcp_dist,
+            object_height_gain_m=height_gain,
+        )
+
+    def _get_obs_extra(self, info: dict):
+        obs = dict(tcp_pose=self.agent.tcp_pose().raw_pose)
+        if self.obs_mode_struct.use_state:
+            obs.update(object_pose=self.object.pose.raw_pose, support_height_m=self.support_height_m[:, None],
+                       tcp_to_object=self.object_centre() - self.agent.tcp_pose().p)
+        return obs
+
+    def compute_dense_reward(self, obs, action: torch.Tensor, info: dict):
+        w = self.reward_weights
+        return (w.tcp_to_object * tcp_to_object_tanh(info["tcp_to_object_m"])
+                + w.grasped * info["is_grasped"].float()
+                + w.lifted * lift_progress(info["object_height_gain_m"], self.lift_height_m)
+                * info["is_grasped"].float()
+                + w.fallen * info["fallen"].float())
+
+    def compute_normalized_dense_reward(self, obs, action: torch.Tensor, info: dict):
+        w = self.reward_weights
+        return self.compute_dense_reward(obs, action, info) / (w.tcp_to_object + w.grasped + w.lifted)
+
+
+__all__ = ["PickUpEnv", "SUPPORT_HEIGHTS_M", "PickUpRewardWeights", "tcp_to_object_tanh", "lift_progress"]
