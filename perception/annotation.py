@@ -98,8 +98,8 @@ class AnnotationSegmenterConfig:
 
     grabcut_iterations: int = 4
     """GrabCut iterations for box and click annotations."""
-    flood_colour_diff: int = 10
-    """Colour tolerance of the click flood fill between neighbouring pixels (0-255)."""
+    flood_colour_diff: int = 40
+    """Colour tolerance of the click flood fill relative to the clicked colour (0-255)."""
     depth_edge_rel: float = 0.03
     """Relative depth jump between neighbours that stops the flood fill."""
     box_margin_px: int = 15
@@ -151,7 +151,7 @@ class AnnotationSegmenter:
         ff_mask[1:-1, 1:-1] = barrier.astype(np.uint8)
         ff_mask[1 + v, 1 + u] = 0
         diff = (c.flood_colour_diff,) * 3
-        flags = 4 | cv2.FLOODFILL_MASK_ONLY | (2 << 8)
+        flags = 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (2 << 8)
         cv2.floodFill(blur, ff_mask, (u, v), (0, 0, 0), diff, diff, flags)
         region = ff_mask[1:-1, 1:-1] == 2
         region = cv2.morphologyEx(region.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) > 0
@@ -164,7 +164,9 @@ class AnnotationSegmenter:
         init[region] = cv2.GC_PR_FGD
         init[cv2.erode(region.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0] = cv2.GC_FGD
         out = self._grabcut(image_rgb, init)
-        return out if out[v, u] else region
+        # GrabCut may only refine the flood region, not replace it
+        plausible = out[v, u] and 0.5 * region.sum() <= out.sum() <= 2.0 * region.sum()
+        return out if plausible else region
 
     def _grabcut(self, image_rgb: np.ndarray, init: np.ndarray) -> np.ndarray:
         fg = (init == cv2.GC_FGD) | (init == cv2.GC_PR_FGD)

@@ -35,9 +35,13 @@ class GraspDetectorConfig:
     """Gripper dimensions (2F-85-like by default)."""
     object_voxel_m: float = 0.005
     """Voxel size of the target cloud."""
+    max_object_points: int = 500
+    """The voxel grows (by sqrt of the excess) until the target cloud has at most this many points."""
     scene_voxel_m: float = 0.006
     """Voxel size of the scene cloud used for collisions."""
-    normal_neighbours: int = 12
+    max_scene_points: int = 1500
+    """Same cap for the scene cloud."""
+    normal_neighbours: int = 10
     """Neighbours of the PCA normal estimate."""
     num_anchors: int = 48
     """Surface points at which candidates are generated."""
@@ -53,9 +57,12 @@ class GraspDetectorConfig:
     """Points within this distance of the outermost contact count as that contact."""
     min_inner_points: int = 8
     """Target points needed between the pads."""
-    friction_coefficient: float = 0.8
+    friction_coefficient: float = 0.5
     """Contact friction; a contact normal outside the friction cone about the closing line
     scores 0, one on the line scores 1 (linear in the cosine in between)."""
+    min_lateral_normal: float = 0.8
+    """A contact counts as seen only if its normal's part across the approach is at least
+    this long (the pad can press on it); otherwise it gets the occluded-side prior."""
     occluded_side_prior: float = 0.4
     """Quality given to a contact whose surface faces the camera (its true contact face is
     unseen from a single view, e.g. the top edge of a box)."""
@@ -77,8 +84,9 @@ class GraspDetectorConfig:
     """Seed of the anchor sampling (the detector is deterministic for a given cloud)."""
 
 
-def _to_gripper_frames(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Points in every candidate's gripper frame with one GEMM, float32.
+def _gripper_coords(points: np.ndarray, R: np.ndarray, t: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points in every candidate's gripper frame, one GEMM per axis, float32.
 
     Args:
         points: Shape: (N, 3).
@@ -86,13 +94,26 @@ def _to_gripper_frames(points: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.n
         t: Candidate centres. Shape: (C, 3).
 
     Returns:
-        local: ``(p - t_c) @ R_c``. Shape: (C, N, 3).
+        x, y, z: Coordinates ``(p - t_c) . axis_c`` along approach, closing and pad normal.
+        Each Shape: (C, N).
     """
-    c = R.shape[0]
-    flat = R.transpose(1, 0, 2).reshape(3, 3 * c).astype(np.float32)  # [k, (c, j)]
-    local = (points.astype(np.float32) @ flat).reshape(-1, c, 3).transpose(1, 0, 2)
-    offset = np.einsum("ck,ckj->cj", t, R).astype(np.float32)
-    return local - offset[:, None, :]
+    p = points.T.astype(np.float32)
+    out = []
+    for k in range(3):
+        axis = R[:, :, k].astype(np.float32)
+        out.append(axis @ p - np.einsum("cj,cj->c", axis, t.astype(np.float32))[:, None])
+    return out[0], out[1], out[2]
+
+
+def _capped_downsample(points: np.ndarray, voxel_m: float, max_points: int) -> np.ndarray:
+    """Voxel down-sampling whose voxel grows until at most ``max_points`` remain."""
+    out = voxel_downsample(points, voxel_m)
+    for _ in range(4):
+        if out.shape[0] <= max_points:
+            break
+        voxel_m *= float(np.sqrt(out.shape[0] / max_points)) * 1.05
+        out = voxel_downsample(points, voxel_m)
+    return out
 
 
 def _orthonormal_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -128,14 +149,15 @@ class AntipodalGraspDetector:
         """
         c, g = self.config, self.config.gripper
         vp = np.zeros(3) if viewpoint is None else np.asarray(viewpoint, float)
-        obj = voxel_downsample(np.asarray(object_points, float), c.object_voxel_m)
+        obj = _capped_downsample(np.asarray(object_points, float), c.object_voxel_m, c.max_object_points)
         if obj.shape[0] < max(c.min_inner_points, 10):
             raise EmptyCloudError(f"target cloud has {obj.shape[0]} points after down-sampling")
         normals, _ = estimate_normals(obj, c.normal_neighbours, vp)
         centroid = obj.mean(axis=0)
         reach = float(np.max(np.linalg.norm(obj - centroid, axis=1))) + g.max_width_m + g.approach_clearance_m
         scene = np.zeros((0, 3)) if scene_points is None or len(scene_points) == 0 else \
-            voxel_downsample(crop_ball(np.asarray(scene_points, float), centroid, reach), c.scene_voxel_m)
+            _capped_downsample(crop_ball(np.asarray(scene_points, float), centroid, reach), c.scene_voxel_m,
+                               c.max_scene_points)
 
         R, t = self._candidates(obj, normals, vp)
         R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, t)
@@ -184,8 +206,7 @@ class AntipodalGraspDetector:
     def _fit_width_and_quality(self, obj, normals, vp, R, t):
         """Stage 1: width, re-centring and antipodal quality from the target points alone."""
         c, g = self.config, self.config.gripper
-        local = _to_gripper_frames(obj, R, t)  # (C, N, 3)
-        x, y, z = local[..., 0], local[..., 1], local[..., 2]
+        x, y, z = _gripper_coords(obj, R, t)  # each (C, N)
         slab = (np.abs(z) < g.finger_height_m / 2) & (x > c.fingertip_depth_m - g.finger_length_m) \
             & (x < c.fingertip_depth_m) & (np.abs(y) < g.max_width_m / 2 + g.finger_thickness_m)
         count = slab.sum(axis=1)
@@ -197,16 +218,22 @@ class AntipodalGraspDetector:
         # The target must end inside the opening: points in the outer finger-thickness band of
         # the search window mean it continues beyond the fingers' reach.
         ok &= (width <= g.max_width_m) & (y_max < g.max_width_m / 2) & (y_min > -g.max_width_m / 2)
-        # contact normals in the gripper frame: y component tells alignment with closing
+        # Contact normals in the gripper frame. Single-view clouds miss the true contacts of
+        # curved objects (they sit at the silhouette), so alignment is measured on the normal's
+        # lateral part (closing + pad-normal components); the approach component only says
+        # that the surface still turns towards the pads beyond the visible points.
         n_y = (R[:, :, 1] @ normals.T).astype(np.float32)  # (C, N)
+        n_z = (R[:, :, 2] @ normals.T).astype(np.float32)
+        lateral = np.sqrt(n_y * n_y + n_z * n_z) + 1e-6
         view_dir = obj - vp
         view_dir /= np.linalg.norm(view_dir, axis=1, keepdims=True)
         facing = np.clip(-np.einsum("nk,nk->n", normals, view_dir), 0.0, 1.0)[None]
         cos_cone = float(np.cos(np.arctan(c.friction_coefficient)))
+        confidence = lateral >= c.min_lateral_normal
         side_q = []
         for sign, extreme in ((-1.0, y_min), (1.0, y_max)):
             band = slab & (np.abs(y - extreme[:, None]) <= c.contact_band_m)
-            align = np.clip((sign * n_y - cos_cone) / (1.0 - cos_cone), 0.0, 1.0)
+            align = np.clip((sign * n_y / lateral - cos_cone) / (1.0 - cos_cone), 0.0, 1.0) * confidence
             q = np.maximum(align, c.occluded_side_prior * facing)
             side_q.append(np.where(band, q, 0.0).sum(axis=1) / np.maximum(band.sum(axis=1), 1))
         quality = np.minimum(side_q[0], side_q[1])
@@ -219,10 +246,9 @@ class AntipodalGraspDetector:
         """Stage 2: no point in fingers / palm / corridor, no scene point between the pads."""
         c, g = self.config, self.config.gripper
         depth = np.full(len(t), c.fingertip_depth_m)
-        hit_obj, _ = g.collision_and_inner(_to_gripper_frames(obj, R, t), width, depth)
+        hit_obj, _ = g.collision_and_inner(_gripper_coords(obj, R, t), width, depth)
         free = ~hit_obj.any(axis=1)
         if scene.shape[0]:
-            local = _to_gripper_frames(scene, R, t)
-            hit, inner = g.collision_and_inner(local, width, depth)
+            hit, inner = g.collision_and_inner(_gripper_coords(scene, R, t), width, depth)
             free &= ~hit.any(axis=1) & (inner.sum(axis=1) <= c.max_scene_points_inside)
         return free

@@ -58,12 +58,13 @@ class GripperGeometry:
         ]
         return boxes
 
-    def collision_and_inner(self, local: np.ndarray, width_m: np.ndarray, depth_m: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray]:
+    def collision_and_inner(self, local: tuple[np.ndarray, np.ndarray, np.ndarray], width_m: np.ndarray,
+                            depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Which points hit the gripper and which lie between the pads.
 
         Args:
-            local: Points in each candidate's gripper frame. Shape: (C, N, 3).
+            local: ``(x, y, z)`` of the points in each candidate's gripper frame, each
+                Shape: (C, N).
             width_m: Opening of each candidate. Shape: (C,).
             depth_m: Fingertip depth of each candidate. Shape: (C,).
 
@@ -71,7 +72,7 @@ class GripperGeometry:
             hit: Point inside a finger, the palm or the approach corridor. Shape: (C, N).
             inner: Point in the closing region between the pads. Shape: (C, N).
         """
-        x, y, z = local[..., 0], local[..., 1], local[..., 2]
+        x, y, z = local
         w = width_m[:, None] / 2
         d = depth_m[:, None]
         fl, ft = self.finger_length_m, self.finger_thickness_m

@@ -170,6 +170,30 @@ class StereoDepth:
         disp[~valid] = 0.0
         return StereoResult(depth_m=depth, disparity_px=disp)
 
+    def apply_rgb_edges(self, depth_m: np.ndarray, rgb_in_ir: np.ndarray) -> np.ndarray:
+        """Remove SGBM foreground fattening on RGB-confirmed boundaries (post-processing).
+
+        Use when the RGB image can only be registered after a first depth estimate (the
+        pipeline does so). Same rule as ``fuse_rgb_edges`` in :meth:`compute`.
+
+        Args:
+            depth_m: Depth from :meth:`compute`, 0 = invalid. Shape: (H, W).
+            rgb_in_ir: RGB registered to the IR-left view, uint8. Shape: (H, W, 3).
+
+        Returns:
+            A copy of the depth with the removed pixels set to 0. Shape: (H, W).
+        """
+        c = self.config
+        out = depth_m.copy()
+        valid = out > 0
+        grey = cv2.cvtColor(rgb_in_ir, cv2.COLOR_RGB2GRAY)
+        edges = cv2.dilate(cv2.Canny(grey, 40, 120), np.ones((3, 3), np.uint8)) > 0
+        wide = c.block_size // 2 + c.discontinuity_band_px
+        # after the discontinuity band, boundaries show up as hole borders
+        near_hole = cv2.dilate((~valid).astype(np.uint8), np.ones((2 * wide + 1,) * 2, np.uint8)) > 0
+        out[valid & near_hole & edges] = 0.0
+        return out
+
     def _lr_consistent(self, disp_l: np.ndarray, disp_r: np.ndarray) -> np.ndarray:
         h, w = disp_l.shape
         u = np.arange(w, dtype=np.float32)[None, :]

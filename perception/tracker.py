@@ -44,6 +44,9 @@ class FlowTrackerConfig:
     """Below this many pixels the target counts as lost / out of view."""
     min_in_view_fraction: float = 0.25
     """Lost if less than this share of the previous mask's flow lands inside the image."""
+    min_mean_colour_llr: float = 0.0
+    """Lost if the new mask's mean colour log-likelihood ratio (target vs surroundings) is
+    below this: the region no longer looks like the target."""
 
 
 def _log_odds(p: np.ndarray) -> np.ndarray:
@@ -149,6 +152,9 @@ class FlowTracker:
         mask = self._keep_supported_components(mask, core)
         if mask.sum() < c.min_area_px:
             raise TargetOutOfViewError(f"tracked mask shrank to {int(mask.sum())} px (< {c.min_area_px})")
+        mean_llr = float(colour_llr[mask].mean())
+        if mean_llr < c.min_mean_colour_llr:
+            raise TargetOutOfViewError(f"tracked region no longer looks like the target (colour LLR {mean_llr:.2f})")
         self._grey, self._mask = grey, mask
         self._update_models(idx, depth_m, mask, c.colour_update_rate)
         return mask

@@ -29,12 +29,19 @@ from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConf
 
 from quadwbg_ms.robot import spec
 from quadwbg_ms.robot.agent import B1Z1, B1Z1Base5D
-from quadwbg_ms.robot.d415 import WRIST_CAMERAS, attach_ir_projector, d415_camera_configs, parse_resolution
+from quadwbg_ms.robot.d415 import (
+    PROJECTOR_INTENSITY,
+    WRIST_CAMERAS,
+    attach_ir_projector,
+    d415_camera_configs,
+    parse_resolution,
+)
 
 SIM_FREQ_HZ = 200
 CONTROL_FREQ_HZ = 50
 LOW_LEVEL_STEPS_PER_HIGH_LEVEL = 8
 ROBOT_MODES = {"legged": B1Z1.uid, "base_5d": B1Z1Base5D.uid}
+IR_CAMERAS = ("wrist_ir_left", "wrist_ir_right")
 
 
 def _check_choice(name: str, value, choices) -> None:
@@ -98,8 +105,10 @@ class QuadWBGBaseEnv(BaseEnv):
         builder = self.scene.create_actor_builder()
         builder.initial_pose = sapien.Pose()
         self.camera_rig = builder.build_kinematic(name="camera_rig")
+        self.projector_lights = []
         if self.ir_projector:
             self.projector_lights = attach_ir_projector(self.agent.robot.links_map[spec.CAMERA_LINK])
+            self._set_projector(False)
         self._load_task_scene(options)
 
     def _load_task_scene(self, options: dict):
@@ -142,6 +151,18 @@ class QuadWBGBaseEnv(BaseEnv):
         return obs
 
     # ------------------------------------------------------------------ observations
+
+    def _set_projector(self, on: bool) -> None:
+        for light in self.projector_lights:
+            light.color = [PROJECTOR_INTENSITY if on else 0.0] * 3
+
+    def capture_sensor_data(self):
+        """Capture every sensor; the IR dot projector shines only while the IR pair captures
+        (the D415's RGB camera has an IR-cut filter, and people cannot see the dots)."""
+        for name, sensor in self._sensors.items():
+            self._set_projector(name in IR_CAMERAS)
+            sensor.capture()
+        self._set_projector(False)
 
     def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
         raw = super()._get_obs_sensor_data(apply_texture_transforms)

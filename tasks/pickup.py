@@ -233,7 +233,7 @@ class PickUpEnv(QuadWBGBaseEnv):
         height_gain = self.object.pose.p[:, 2] - self.object_rest_z
         is_grasped = self.agent.is_grasping(self.object)
         lifted = (height_gain > self.lift_height_m) & (tcp_dist < self.tcp_distance_m)
-        steps = self.elapsed_steps.to(torch.int32)
+        steps = self.elapsed_steps.to(torch.int32).clone()  # clone: .to() may alias the env counter
         new_step = steps != self._last_counted_step
         self._hold_counter = torch.where(lifted, self._hold_counter + new_step.int(), torch.zeros_like(self._hold_counter))
         self._last_counted_step = steps

@@ -56,7 +56,7 @@ class Base5DController(PDJointPosController):
         cmd = self.applied_command
         if self.config.noise_std is not None:
             cmd = cmd + torch.randn_like(cmd) * torch.as_tensor(self.config.noise_std, device=self.device)
-        q = self.qpos
+        q = self._target_qpos  # integrate the previous target so the drive lag does not accumulate
         yaw = q[:, 3] + cmd[:, 2] * dt
         c, s = torch.cos(q[:, 3]), torch.sin(q[:, 3])
         x = q[:, 0] + (c * cmd[:, 0] - s * cmd[:, 1]) * dt

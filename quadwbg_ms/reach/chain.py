@@ -130,6 +130,39 @@ class ArmChain:
             out[:, i, :3, 3] = pos
         return out
 
+    def fk_lean(self, q: torch.Tensor, frame: str = spec.TCP_LINK) -> torch.Tensor:
+        """Like :meth:`fk` but keeps only the running pose (no per-joint outputs), as three
+        column tensors; ~2x faster for large batches. Shape: (N, J) -> (N, 4, 4)."""
+        n = q.shape[0]
+        cols = [torch.zeros(n, 3, dtype=q.dtype, device=q.device) for _ in range(3)]
+        for k in range(3):
+            cols[k][:, k] = 1.0
+        pos = torch.zeros(n, 3, dtype=q.dtype, device=q.device)
+        cos, sin = torch.cos(q), torch.sin(q)
+
+        def apply(placement: torch.Tensor, pos: torch.Tensor, cols: list) -> tuple:
+            m_rot, m_pos = placement[:3, :3].tolist(), placement[:3, 3].tolist()
+            pos = pos + sum(cols[k] * m_pos[k] for k in range(3) if m_pos[k] != 0.0)
+            if m_rot != [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]:
+                cols = [sum(cols[k] * m_rot[k][j] for k in range(3) if m_rot[k][j] != 0.0) for j in range(3)]
+            return pos, cols
+
+        parent = self.frame_parent[frame]
+        for i in range(parent + 1):  # loop over the joints up to the frame's parent
+            pos, cols = apply(self.placements[i], pos, cols)
+            principal = self._principal[i]
+            if principal < 0:
+                raise ValueError("fk_lean supports joints about principal axes only; use fk")
+            a, b = (principal + 1) % 3, (principal + 2) % 3
+            c, s = cos[:, i, None], sin[:, i, None]
+            cols[a], cols[b] = c * cols[a] + s * cols[b], c * cols[b] - s * cols[a]
+        pos, cols = apply(self.frame_placements[frame], pos, cols)
+        out = torch.zeros(n, 4, 4, dtype=q.dtype, device=q.device)
+        out[:, :3, :3] = torch.stack(cols, dim=-1)
+        out[:, :3, 3] = pos
+        out[:, 3, 3] = 1.0
+        return out
+
     @property
     def _principal(self) -> list[int]:
         """Index of the principal axis of each joint (0, 1, 2), or -1 for a general axis."""

@@ -23,12 +23,13 @@ from mani_skill.agents.registration import register_agent
 
 from quadwbg_ms.paths import robot_urdf_path
 from quadwbg_ms.robot import spec
-from quadwbg_ms.robot.d415 import d415_camera_configs
 from quadwbg_ms.robot.legs import leg_qpos_np
 
-LEG_KP, LEG_KD, LEG_FORCE = 400.0, 10.0, 140.0
-"""Leg PD gains: Kp 400 / Kd 10 held the stand at ~0.54 m (DESIGN.md machine facts)."""
-ARM_KP, ARM_KD, ARM_FORCE = 300.0, 20.0, 60.0
+LEG_KP, LEG_KD, LEG_FORCE = 600.0, 12.0, 140.0
+"""Leg PD gains. DESIGN.md measured Kp 400 / Kd 10 holding ~0.54 m; with the Z1 reaching forward
+Kp 400 sagged to 0.51 m here, so Kp 600 (sag ~2 cm)."""
+ARM_KP, ARM_KD, ARM_FORCE = 1000.0, 60.0, 60.0
+"""Arm PD gains: stiff enough that gravity sag stays ~1 cm at full reach (no feed-forward)."""
 GRIPPER_KP, GRIPPER_KD, GRIPPER_FORCE = 2000.0, 100.0, spec.GRIPPER.finger_force_n
 
 _FOOT_CFG = dict(material="foot", patch_radius=0.03, min_patch_radius=0.03)
@@ -88,17 +89,13 @@ class B1Z1(BaseAgent):
     def urdf_path(self) -> str:  # resolved lazily so a missing build gives a clear error
         return str(robot_urdf_path("legged"))
 
-    @property
-    def _sensor_configs(self):
-        return d415_camera_configs(spec.CAMERA_LINK)
-
     def _arm_controllers(self) -> dict:
         arm_pd_joint_pos = PDJointPosControllerConfig(
             list(spec.ARM_JOINT_NAMES), None, None, ARM_KP, ARM_KD, ARM_FORCE, normalize_action=False)
         arm_pd_ee_delta_pose = PDEEPoseControllerConfig(
             joint_names=list(spec.ARM_JOINT_NAMES), pos_lower=-0.05, pos_upper=0.05, rot_lower=-0.2,
             rot_upper=0.2, stiffness=ARM_KP, damping=ARM_KD, force_limit=ARM_FORCE, ee_link=spec.TCP_LINK,
-            urdf_path=str(robot_urdf_path("arm")), root_link_name=spec.BODY_LINK)
+            urdf_path=str(robot_urdf_path("arm")), root_link_name=spec.BODY_LINK, use_target=True)
         gripper = PDJointPosMimicControllerConfig(
             list(spec.GRIPPER_JOINT_NAMES), 0.0, spec.GRIPPER.max_opening_m / 2, GRIPPER_KP, GRIPPER_KD,
             GRIPPER_FORCE, normalize_action=False)
@@ -113,11 +110,14 @@ class B1Z1(BaseAgent):
             list(spec.LEG_JOINT_NAMES), -0.2, 0.2, LEG_KP, LEG_KD, LEG_FORCE, use_delta=True,
             normalize_action=False)
         arm = self._arm_controllers()
+        # balance_passive_force=False keeps gravity on: ManiSkill otherwise disables it on every link
         combos = dict(
-            pd_joint_pos=dict(legs=legs_pos, arm=arm["arm_pd_joint_pos"], gripper=arm["gripper"]),
-            pd_joint_delta_pos=dict(legs=legs_delta, arm=arm["arm_pd_joint_pos"], gripper=arm["gripper"]),
+            pd_joint_pos=dict(legs=legs_pos, arm=arm["arm_pd_joint_pos"], gripper=arm["gripper"],
+                              balance_passive_force=False),
+            pd_joint_delta_pos=dict(legs=legs_delta, arm=arm["arm_pd_joint_pos"], gripper=arm["gripper"],
+                                    balance_passive_force=False),
             pd_joint_pos_ee_delta_pose=dict(legs=legs_pos, arm=arm["arm_pd_ee_delta_pose"],
-                                            gripper=arm["gripper"]),
+                                            gripper=arm["gripper"], balance_passive_force=False),
         )
         return deepcopy(combos)
 

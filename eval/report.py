@@ -1,0 +1,35 @@
+"""Shared pieces of every evaluation's output: the JSON header and the printed table."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+
+def result_header(name: str, seeds, trials: int | None = None, settings: dict | None = None) -> dict:
+    """Fields every ``DIR/<name>.json`` starts with: what ran, where, with which seeds."""
+    import quadwbg_ms
+
+    return dict(
+        name=name,
+        version=quadwbg_ms.__version__,
+        created_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        machine=dict(cpus=os.cpu_count(), platform=platform.platform(), python=platform.python_version()),
+        seeds=list(seeds),
+        trials=trials,
+        settings=settings or {},
+    )
+
+
+def format_table(title: str, columns: list[str], rows: list[list]) -> str:
+    cells = [[str(c) for c in columns]] + [[str(c) for c in row] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(columns))]
+    line = "  ".join("-" * w for w in widths)
+    out = [title, line, "  ".join(c.ljust(w) for c, w in zip(cells[0], widths)), line]
+    out += ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in cells[1:]]
+    return "\n".join(out + [line])
+
+
+def print_table(title: str, columns: list[str], rows: list[list]) -> None:
+    print(format_table(title, columns, rows), flush=True)

@@ -1,0 +1,199 @@
+"""The perception pipeline of one wrist camera: stereo depth -> target mask -> 6-DoF grasps.
+
+Usage (arrays from the simulator or the real D415)::
+
+    perception = Perception()
+    mask, grasps = perception.reset(frame, Annotation.from_box((u0, v0, u1, v1)))
+    mask, grasps = perception.step(next_frame)      # every frame
+    tcp_in_base = grasps_to_tcp_poses(grasps[:1], next_frame.T_base_from_cam)
+
+Masks are in the depth (IR-left) view; grasps in the IR-left camera frame (OpenCV).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .annotation import Annotation, AnnotationSegmenter
+from .camera import backproject_depth
+from .errors import EmptyMaskError, NotInitialisedError, TargetOutOfViewError
+from .frame import Frame
+from .grasp_detector import AntipodalGraspDetector, GraspDetectorConfig
+from .grasp_group import GraspGroup
+from .pointcloud import masked_cloud
+from .protocols import Segmenter, Tracker
+from .registration import registration_maps
+from .stereo import StereoConfig, StereoDepth
+from .tracker import FlowTracker, FlowTrackerConfig
+
+__all__ = ["PerceptionConfig", "PerceptionOutput", "Perception"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Parameters of :class:`Perception`."""
+
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    """Stereo matching and filtering."""
+    tracker: FlowTrackerConfig = field(default_factory=FlowTrackerConfig)
+    """Default tracker parameters (ignored if a tracker instance is passed)."""
+    grasp: GraspDetectorConfig = field(default_factory=GraspDetectorConfig)
+    """Grasp detector parameters."""
+    fuse_rgb_edges: bool = True
+    """Trim stereo foreground fattening on RGB edges after registration."""
+    min_cloud_points: int = 50
+    """Fewer valid target points raise :class:`EmptyCloudError`."""
+    mask_erode_px: int = 1
+    """Mask erosion before building the target cloud (drops boundary pixels)."""
+    scene_margin_m: float = 0.15
+    """Scene points are gathered in the image region this far around the target."""
+    detect_grasps: bool = True
+    """Run the grasp detector (False: masks and depth only)."""
+    object_id: int = 0
+    """Written into the grasps' ``object_id`` column."""
+
+
+@dataclass
+class PerceptionOutput:
+    """Everything one pipeline step produced."""
+
+    mask: np.ndarray
+    """Target mask in the depth view. Shape: (H, W)."""
+    grasps: GraspGroup
+    """Grasps in the IR-left camera frame, best first; empty = no grasp."""
+    depth_m: np.ndarray
+    """Stereo depth, 0 = invalid. Shape: (H, W)."""
+    rgb_in_depth_view: np.ndarray
+    """RGB registered to the depth view. Shape: (H, W, 3)."""
+    object_points: np.ndarray
+    """Target cloud used for grasping, camera frame. Shape: (N, 3)."""
+    timings_ms: dict[str, float]
+    """Wall time per stage: stereo, registration, tracking, grasps."""
+
+
+class Perception:
+    """Stereo depth, segmentation + tracking and grasp detection for the wrist D415.
+
+    Args:
+        config: Pipeline parameters.
+        segmenter: First-frame segmenter; :class:`AnnotationSegmenter` by default.
+        tracker: Mask tracker; :class:`FlowTracker` by default.
+        detector: Grasp detector; :class:`AntipodalGraspDetector` by default.
+    """
+
+    def __init__(self, config: PerceptionConfig | None = None, segmenter: Segmenter | None = None,
+                 tracker: Tracker | None = None, detector: AntipodalGraspDetector | None = None):
+        self.config = config or PerceptionConfig()
+        self.stereo = StereoDepth(self.config.stereo)
+        self.segmenter: Segmenter = segmenter or AnnotationSegmenter()
+        self.tracker: Tracker = tracker or FlowTracker(self.config.tracker)
+        self.detector = detector or AntipodalGraspDetector(self.config.grasp)
+        self._initialised = False
+        self.last_output: PerceptionOutput | None = None
+        """Full output of the latest ``reset`` / ``step``."""
+
+    def reset(self, frame: Frame, annotation: Annotation) -> tuple[np.ndarray, GraspGroup]:
+        """Start on a new target from its first-frame annotation.
+
+        Args:
+            frame: First frame.
+            annotation: Mask, box or click (RGB or depth view).
+
+        Returns:
+            ``(mask, grasps)`` for this frame, as :meth:`step`.
+
+        Raises:
+            InvalidFrameError, InvalidAnnotationError, EmptyMaskError, EmptyCloudError.
+        """
+        self._initialised = False
+        timings: dict[str, float] = {}
+        depth, rgb_ir, maps = self._depth_and_registration(frame, timings)
+        t0 = time.perf_counter()
+        ann = annotation.to_depth_view(maps, frame.rgb.shape[:2])
+        mask = self.segmenter.segment(rgb_ir, depth, ann)
+        if not mask.any():
+            raise EmptyMaskError("the segmenter returned an empty mask")
+        self.tracker.init(rgb_ir, depth, mask)
+        timings["tracking"] = 1e3 * (time.perf_counter() - t0)
+        self._initialised = True
+        return self._finish(frame, mask, depth, rgb_ir, timings)
+
+    def step(self, frame: Frame) -> tuple[np.ndarray, GraspGroup]:
+        """Track the target into a new frame and detect grasps on it.
+
+        Returns:
+            mask: Target mask in the depth view. Shape: (H, W).
+            grasps: Grasps in the IR-left camera frame, best first; empty if none is
+                collision-free and good enough ("no grasp").
+
+        Raises:
+            NotInitialisedError: Before :meth:`reset`.
+            TargetOutOfViewError: The target left the image; call :meth:`reset` again.
+            EmptyCloudError: The target is visible but (almost) without valid depth,
+                e.g. transparent; the tracker keeps its state, later steps may succeed.
+            InvalidFrameError: Malformed frame.
+        """
+        out = self.process(frame)
+        return out.mask, out.grasps
+
+    def process(self, frame: Frame) -> PerceptionOutput:
+        """Like :meth:`step` but returns every intermediate (see :class:`PerceptionOutput`)."""
+        if not self._initialised:
+            raise NotInitialisedError("Perception.step called before reset")
+        timings: dict[str, float] = {}
+        depth, rgb_ir, _ = self._depth_and_registration(frame, timings)
+        t0 = time.perf_counter()
+        try:
+            mask = self.tracker.track(rgb_ir, depth)
+        except TargetOutOfViewError:
+            self._initialised = False
+            raise
+        timings["tracking"] = 1e3 * (time.perf_counter() - t0)
+        self._finish(frame, mask, depth, rgb_ir, timings)
+        return self.last_output
+
+    def _depth_and_registration(self, frame: Frame, timings: dict[str, float]):
+        frame.validate()
+        t0 = time.perf_counter()
+        depth = self.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
+        t1 = time.perf_counter()
+        maps = registration_maps(depth, frame.K_ir, frame.K_rgb, frame.T_rgb_from_irleft)
+        rgb_ir = maps.warp_image(frame.rgb)
+        if self.config.fuse_rgb_edges:
+            depth = self.stereo.apply_rgb_edges(depth, rgb_ir)
+        t2 = time.perf_counter()
+        timings["stereo"] = 1e3 * (t1 - t0)
+        timings["registration"] = 1e3 * (t2 - t1)
+        return depth, rgb_ir, maps
+
+    def _finish(self, frame: Frame, mask: np.ndarray, depth: np.ndarray, rgb_ir: np.ndarray,
+                timings: dict[str, float]) -> tuple[np.ndarray, GraspGroup]:
+        c = self.config
+        grasps = GraspGroup()
+        obj = np.zeros((0, 3))
+        t0 = time.perf_counter()
+        if c.detect_grasps:
+            obj = masked_cloud(depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
+            scene = backproject_depth(depth, frame.K_ir, self._scene_region(mask, obj, frame.K_ir))
+            grasps = self.detector.detect(obj, scene, np.zeros(3), c.object_id)
+            if len(grasps) == 0:
+                logger.info("no collision-free grasp on the target in this frame")
+        timings["grasps"] = 1e3 * (time.perf_counter() - t0)
+        self.last_output = PerceptionOutput(mask, grasps, depth, rgb_ir, obj, timings)
+        return mask, grasps
+
+    def _scene_region(self, mask: np.ndarray, obj: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """Non-target pixels in the mask's box grown by ``scene_margin_m`` at the target depth."""
+        h, w = mask.shape
+        vs, us = np.nonzero(mask)
+        z = float(np.median(obj[:, 2]))
+        pad = int(np.ceil(K[0, 0] * self.config.scene_margin_m / max(z, 1e-3)))
+        region = np.zeros_like(mask, dtype=bool)
+        region[max(vs.min() - pad, 0):min(vs.max() + pad + 1, h), max(us.min() - pad, 0):min(us.max() + pad + 1, w)] = True
+        return region & ~mask

@@ -1,0 +1,116 @@
+"""The ``quadwbg`` command.
+
+    quadwbg build-assets              build the robot description and the object set
+    quadwbg demo --out out/demo       stand-and-look demo (images + video)
+    quadwbg bench --out out/bench     speed benchmarks
+    quadwbg eval <name> ... --out DIR evaluations (``quadwbg eval --help`` lists them)
+
+Bad input ends with a one-line ``error: ...`` and exit code 2.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+logger = logging.getLogger("quadwbg")
+
+
+@dataclass
+class BuildAssets:
+    """Build the processed robot description and the procedural object set (idempotent)."""
+
+    force: bool = False
+    """Rebuild even when the recorded input hash matches."""
+
+
+def build_assets(cfg: BuildAssets) -> None:
+    from quadwbg_ms.objects import build_object_set
+    from quadwbg_ms.paths import robot_dir
+    from quadwbg_ms.robot.description import build_description
+
+    urdf = build_description(robot_dir(), force=cfg.force)
+    catalog = build_object_set(force=cfg.force)
+    print(f"robot description: {urdf}\nobject set: {catalog}")
+
+
+@dataclass
+class Bench:
+    """Speed benchmarks; prints tables and writes JSON files to ``out``."""
+
+    out: Path = Path("out/bench")
+    """Output folder."""
+    only: str | None = None
+    """Run one suite: env, perception, reach."""
+
+
+def bench(cfg: Bench) -> None:
+    from quadwbg_ms.eval.bench import run_benchmarks
+
+    run_benchmarks(cfg.out, only=cfg.only)
+
+
+def _demo(cfg) -> None:
+    from quadwbg_ms.demo import run_demo
+
+    summary = run_demo(cfg)
+    print(f"demo written to {cfg.out}: object {summary['object_instance']}, base height "
+          f"{summary['base_height_m']['end']:.3f} m, fallen={summary['fallen']}")
+
+
+def _commands() -> dict[str, tuple[type, Callable]]:
+    from quadwbg_ms.demo import DemoConfig
+
+    return {
+        "build-assets": (BuildAssets, build_assets),
+        "demo": (DemoConfig, _demo),
+        "bench": (Bench, bench),
+    }
+
+
+def _eval_commands() -> dict[str, tuple[type, Callable]]:
+    from quadwbg_ms.eval.registry import EVALUATIONS
+
+    return EVALUATIONS
+
+
+def _dispatch(commands: dict[str, tuple[type, Callable]], argv: list[str], prog: str) -> None:
+    import tyro
+
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
+        names = ", ".join(commands)
+        if argv and argv[0] not in ("-h", "--help"):
+            raise SystemExit(_error(f"unknown command {argv[0]!r}; valid: {names}"))
+        print(f"usage: {prog} {{{names}}} ...\n")
+        for name, (cfg_type, _) in commands.items():
+            print(f"  {name:14s} {(cfg_type.__doc__ or '').strip().splitlines()[0]}")
+        return
+    cfg_type, fn = commands[argv[0]]
+    cfg = tyro.cli(cfg_type, args=argv[1:], prog=f"{prog} {argv[0]}")
+    fn(cfg)
+
+
+def _error(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+def main(argv: list[str] | None = None) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv and argv[0] == "eval":
+            _dispatch(_eval_commands(), argv[1:], "quadwbg eval")
+        else:
+            commands = _commands()
+            commands["eval"] = (type("Eval", (), {"__doc__": "Evaluations: quadwbg eval --help"}), None)
+            _dispatch(commands, argv, "quadwbg")
+    except (ValueError, FileNotFoundError, PermissionError) as exc:
+        raise SystemExit(_error(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,198 @@
+"""Builds the reachability map by FK sampling, then IK completion of the bins sampling missed.
+
+1. **FK sampling.** Joint vectors ``q ~ U(lower, upper)`` in batches; FK gives the pose of the
+   end-effector frame, hence a bin ``(voxel, nearest orientation)``. Only samples that land in a
+   bin not yet marked are collision-checked (one per bin per batch), so the expensive check
+   runs on a shrinking share of the samples as the map fills.
+2. **IK completion.** A missed bin next to reachable ones (a 6-neighbour voxel with the same
+   orientation reachable, or one of the nearest orientations of the same voxel reachable) gets
+   a DLS IK problem towards its centre pose (voxel centre, bin orientation), seeded by that
+   neighbour's joint vector; solutions free of collision mark the bin. Repeated
+   ``ik_rounds`` times, so filled bins seed their neighbours.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import torch
+from tqdm.auto import tqdm
+
+from quadwbg_ms.reach.chain import ArmChain
+from quadwbg_ms.reach.collision import BodyCollisionModel
+from quadwbg_ms.reach.config import RMConfig
+from quadwbg_ms.reach.grid import VoxelGrid
+from quadwbg_ms.reach.ik import solve_ik_batch
+from quadwbg_ms.reach.rm import ReachabilityMap
+from quadwbg_ms.reach.so3 import make_pose, quaternion_to_matrix, super_fibonacci_quaternions
+
+logger = logging.getLogger(__name__)
+
+_DTYPE = torch.float32
+
+
+class _Builder:
+    """Mutable state of one build: the bins, one seed configuration per reachable bin."""
+
+    def __init__(self, config: RMConfig):
+        self.config = config
+        self.chain = ArmChain.from_kinematics().to(dtype=_DTYPE)
+        self.collision = BodyCollisionModel(self.chain, config.collision)
+        self.gen = torch.Generator().manual_seed(config.seed)
+        self.orientations = super_fibonacci_quaternions(config.num_orientations, _DTYPE)
+        self._bin_rot_flat = quaternion_to_matrix(self.orientations).reshape(-1, 9).T.contiguous()
+        probe = self.chain.fk(self.chain.sample_uniform(200_000, self.gen), config.ee_frame)[:, :3, 3]
+        self.grid = VoxelGrid.around(probe, config.voxel_size_m, pad_voxels=2)
+        self.num_bins = self.grid.num_voxels * config.num_orientations
+        self.marked = torch.zeros(self.num_bins, dtype=torch.bool)
+        self.seeds = torch.zeros(self.num_bins, self.chain.num_joints, dtype=torch.float16)
+        self.stats = {"fk_samples": 0, "fk_collision_checks": 0, "fk_outside_grid": 0,
+                      "ik_problems": 0, "ik_filled": 0}
+
+    def bins_of(self, poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Bin ids of poses and whether they lie in the grid. Shape: (N, 4, 4) -> (N,), (N,)."""
+        vox, inside = self.grid.voxel_of(poses[:, :3, 3])
+        # nearest bin: max |<q, q_o>|  <=>  min angle  <=>  max trace(R_o^T R) = <R_o, R>_F
+        ori = (poses[:, :3, :3].reshape(-1, 9) @ self._bin_rot_flat).argmax(-1)
+        return vox * self.config.num_orientations + ori, inside
+
+    def mark_free(self, q: torch.Tensor, bins: torch.Tensor, joint_poses: torch.Tensor) -> int:
+        """Collision-checks configurations and marks the bins of the free ones; returns how many."""
+        free = ~self.collision.in_collision(joint_poses)
+        self.marked[bins[free]] = True
+        self.seeds[bins[free]] = q[free].to(torch.float16)
+        return int(free.sum())
+
+    # ------------------------------------------------------------------ FK sampling
+    def fk_sampling(self, progress: bool) -> None:
+        cfg = self.config
+        num_batches = -(-cfg.num_samples // cfg.batch_size)
+        bar = tqdm(range(num_batches), desc="RM: FK sampling", unit="batch", disable=not progress)
+        for _ in bar:
+            q = self.chain.sample_uniform(cfg.batch_size, self.gen)
+            bins, inside = self.bins_of(self.chain.fk_lean(q, cfg.ee_frame))
+            self.stats["fk_samples"] += q.shape[0]
+            self.stats["fk_outside_grid"] += int((~inside).sum())
+            new = inside & ~self.marked[bins]
+            idx = new.nonzero().squeeze(-1)
+            if idx.numel() == 0:
+                continue
+            # one sample per new bin: first occurrence after a sort by bin id
+            sorted_bins, order = torch.sort(bins[idx], stable=True)
+            first = torch.ones_like(sorted_bins, dtype=torch.bool)
+            first[1:] = sorted_bins[1:] != sorted_bins[:-1]
+            pick = idx[order[first]]
+            self.stats["fk_collision_checks"] += pick.numel()
+            self.mark_free(q[pick], bins[pick], self.chain.joint_poses(q[pick]))
+            bar.set_postfix(reachable_bins=int(self.marked.sum()))
+
+    # ------------------------------------------------------------------ IK completion
+    def completion_candidates(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Missed bins with a reachable neighbour: (bin ids, seed bin ids, neighbour counts)."""
+        cfg = self.config
+        num_o = cfg.num_orientations
+        marked = self.marked.view(*self.grid.shape, num_o)
+        seed_of = torch.full(marked.shape, -1, dtype=torch.long)
+        support = torch.zeros(marked.shape, dtype=torch.int16)
+        ids = torch.arange(self.num_bins).view(marked.shape)
+        for axis in range(3):  # voxel neighbours, same orientation
+            for step in (1, -1):
+                shifted = torch.roll(marked, step, dims=axis)
+                src = torch.roll(ids, step, dims=axis)
+                edge = [slice(None)] * 4
+                edge[axis] = 0 if step == 1 else -1
+                shifted[tuple(edge)] = False
+                support += shifted
+                seed_of = torch.where((seed_of < 0) & shifted, src, seed_of)
+        q = self.orientations.double()
+        nbr = (q @ q.T).abs().argsort(dim=1, descending=True)[:, 1 : cfg.ik_orientation_neighbours + 1]
+        for k in range(nbr.shape[1]):  # orientation neighbours, same voxel
+            shifted = marked[..., nbr[:, k]]
+            src = ids[..., nbr[:, k]]
+            support += shifted
+            seed_of = torch.where((seed_of < 0) & shifted, src, seed_of)
+        cand = (~marked) & (seed_of >= 0)
+        bins = cand.reshape(-1).nonzero().squeeze(-1)
+        return bins, seed_of.reshape(-1)[bins], support.reshape(-1)[bins]
+
+    def ik_completion(self, progress: bool) -> None:
+        cfg = self.config
+        centres = self.grid.centres(_DTYPE)
+        rots = quaternion_to_matrix(self.orientations)
+        for rnd in range(cfg.ik_rounds):
+            bins, seed_bins, support = self.completion_candidates()
+            if bins.numel() > cfg.ik_max_candidates:
+                keep = torch.topk(support.float() + torch.rand(bins.numel(), generator=self.gen),
+                                  cfg.ik_max_candidates).indices
+                bins, seed_bins = bins[keep], seed_bins[keep]
+            filled = 0
+            chunks = torch.split(torch.arange(bins.numel()), cfg.batch_size)
+            bar = tqdm(chunks, desc=f"RM: IK completion {rnd + 1}/{cfg.ik_rounds}", unit="batch",
+                       disable=not progress)
+            for chunk in bar:
+                b = bins[chunk]
+                target = make_pose(rots[b % cfg.num_orientations], centres[b // cfg.num_orientations])
+                res = solve_ik_batch(self.chain, target, self.seeds[seed_bins[chunk]].to(_DTYPE), cfg.ik,
+                                     cfg.ee_frame)
+                ok = res.success.nonzero().squeeze(-1)
+                if ok.numel():
+                    jp = self.chain.joint_poses(res.qpos[ok])
+                    # the solution's own bin (it may sit just across a bin boundary)
+                    own, inside = self.bins_of(self.chain.frame_pose(jp, cfg.ee_frame))
+                    sel = inside.nonzero().squeeze(-1)
+                    filled += self.mark_free(res.qpos[ok][sel], own[sel], jp[sel])
+                bar.set_postfix(filled=filled)
+            self.stats["ik_problems"] += int(bins.numel())
+            self.stats["ik_filled"] += filled
+            logger.info("IK completion round %d: %d problems, %d bins filled", rnd + 1, bins.numel(), filled)
+
+
+def build_rm(config: RMConfig = RMConfig(), progress: bool = True,
+             num_threads: int | None = 1) -> ReachabilityMap:
+    """Builds the RM of ``config`` (no caching; see :func:`quadwbg_ms.reach.rm.load_or_build`).
+
+    Args:
+        config: resolution and budget.
+        progress: show tqdm bars.
+        num_threads: torch intra-op threads during the build (restored after). One thread is
+            the default: the build is a stream of small elementwise ops, and on a shared 2-core
+            machine a second thread mostly adds spin-waiting (measured: 2-5x slower FK).
+    """
+    previous_threads = torch.get_num_threads()
+    if num_threads:
+        torch.set_num_threads(num_threads)
+    try:
+        return _build(config, progress)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _build(config: RMConfig, progress: bool) -> ReachabilityMap:
+    t0 = time.perf_counter()
+    builder = _Builder(config)
+    builder.fk_sampling(progress)
+    t_fk = time.perf_counter() - t0
+    reachable_fk = int(builder.marked.sum())
+    builder.ik_completion(progress)
+    elapsed = time.perf_counter() - t0
+    reachable = builder.marked.view(builder.grid.num_voxels, config.num_orientations).clone()
+    meta = {
+        "config": _config_dict(config),
+        "build_time_s": elapsed,
+        "fk_time_s": t_fk,
+        "reachable_bins_fk": reachable_fk,
+        "reachable_bins": int(reachable.sum()),
+        "num_bins": builder.num_bins,
+        "torch_threads": torch.get_num_threads(),
+        **builder.stats,
+    }
+    logger.info("RM built in %.1f s: %d of %d bins reachable (%d from FK sampling)", elapsed,
+                meta["reachable_bins"], builder.num_bins, reachable_fk)
+    return ReachabilityMap(builder.grid, builder.orientations, reachable, config.ee_frame, meta)
+
+
+def _config_dict(config: RMConfig) -> dict:
+    from dataclasses import asdict
+
+    return asdict(config)

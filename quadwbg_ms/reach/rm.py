@@ -1,0 +1,211 @@
+"""The reachability map (RM) of the arm in the body frame: storage, caching and batched queries.
+
+Layout: ``reachable[v, o]`` is True when some pose of the end-effector frame with its position
+in voxel ``v`` and its orientation nearest to ``orientations[o]`` has an IK solution within the
+joint limits and free of collision with the body.
+
+Queries interpolate between voxel centres (trilinear weights ``w_v``) and between the ``k``
+nearest orientation bins (weights ``w_o = max(0, 1 - theta_o / kappa)``, normalised, with
+``theta_o`` the geodesic angle to bin ``o``)::
+
+    reachability(T) = sum_v sum_o w_v w_o reachable[v, o]        in [0, 1]
+
+The voxel reachability index is ``D[v] = mean_o reachable[v, o]``; the dexterous workspace is
+``{v : D[v] >= threshold}``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from quadwbg_ms.paths import cache_dir, robot_urdf_path
+from quadwbg_ms.reach.config import RM_FORMAT_VERSION, RMConfig
+from quadwbg_ms.reach.grid import VoxelGrid
+from quadwbg_ms.reach.so3 import matrix_to_quaternion
+
+logger = logging.getLogger(__name__)
+
+ORIENTATION_NEIGHBOURS = 4
+"""Orientation bins blended by a query."""
+
+
+@dataclass
+class ReachabilityMap:
+    """Reachability of end-effector poses in the body (trunk) frame.
+
+    Attributes:
+        grid: the position voxels.
+        orientations: orientation bin centres, unit quaternions (w, x, y, z). Shape: (O, 4).
+        reachable: reachable bins. Shape: (V, O) bool.
+        ee_frame: the frame the map is for (``tcp`` or ``camera_link``).
+        meta: build settings and figures (config, description hash, timings, counts).
+    """
+
+    grid: VoxelGrid
+    orientations: torch.Tensor
+    reachable: torch.Tensor
+    ee_frame: str
+    meta: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ derived tables
+    @cached_property
+    def orientation_kernel_rad(self) -> float:
+        """Blend radius ``kappa``: twice the largest nearest-neighbour angle of the set."""
+        q = self.orientations.double()
+        ang = 2 * torch.acos((q @ q.T).abs().clamp(max=1.0))
+        ang.fill_diagonal_(float("inf"))
+        return float(2.0 * ang.min(1).values.max())
+
+    @cached_property
+    def _reachable_flat(self) -> torch.Tensor:
+        return self.reachable.reshape(-1).float()
+
+    @cached_property
+    def voxel_index(self) -> torch.Tensor:
+        """Reachability index of each voxel, the fraction of reachable orientations. Shape: (V,)."""
+        return self.reachable.float().mean(1)
+
+    def to(self, device: str | torch.device) -> ReachabilityMap:
+        """A copy on another device."""
+        return ReachabilityMap(self.grid, self.orientations.to(device), self.reachable.to(device),
+                               self.ee_frame, dict(self.meta))
+
+    @property
+    def device(self) -> torch.device:
+        return self.reachable.device
+
+    # ------------------------------------------------------------------ queries
+    def orientation_bins(self, rot: torch.Tensor, k: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
+        """The ``k`` nearest orientation bins of rotations and their geodesic angles.
+
+        Shape: (N, 3, 3) -> (N, k) long, (N, k) rad.
+        """
+        q = matrix_to_quaternion(rot).to(self.orientations.dtype)
+        dot, idx = (q @ self.orientations.T).abs().topk(k, dim=-1)
+        return idx, 2.0 * torch.acos(dot.clamp(max=1.0))
+
+    def reachability(self, poses: torch.Tensor) -> torch.Tensor:
+        """Interpolated reachability of end-effector poses given in the body frame.
+
+        Zero outside the grid. Shape: (N, 4, 4) -> (N,) in [0, 1].
+        """
+        poses = poses.to(self.device, self.orientations.dtype)
+        vox, w_v = self.grid.trilinear(poses[:, :3, 3])  # (N, 8)
+        ori, ang = self.orientation_bins(poses[:, :3, :3], ORIENTATION_NEIGHBOURS)  # (N, k)
+        w_o = (1.0 - ang / self.orientation_kernel_rad).clamp_min(0.0)
+        w_o = w_o / w_o.sum(-1, keepdim=True).clamp_min(1e-12)
+        num_o = self.orientations.shape[0]
+        flat = vox[:, :, None] * num_o + ori[:, None, :]  # (N, 8, k)
+        vals = self._reachable_flat[flat]
+        return (vals * w_v[:, :, None] * w_o[:, None, :]).sum((1, 2))
+
+    def position_index(self, points_m: torch.Tensor) -> torch.Tensor:
+        """Trilinearly interpolated voxel reachability index at points (body frame).
+
+        Shape: (N, 3) -> (N,) in [0, 1].
+        """
+        vox, w_v = self.grid.trilinear(points_m.to(self.device, self.orientations.dtype))
+        return (self.voxel_index[vox] * w_v).sum(-1)
+
+    def reachable_bin(self, poses: torch.Tensor) -> torch.Tensor:
+        """Whether the bin holding each pose (its voxel, its nearest orientation) is reachable.
+
+        Shape: (N, 4, 4) -> (N,) bool.
+        """
+        poses = poses.to(self.device, self.orientations.dtype)
+        vox, inside = self.grid.voxel_of(poses[:, :3, 3])
+        ori, _ = self.orientation_bins(poses[:, :3, :3], 1)
+        return self.reachable[vox, ori[:, 0]] & inside
+
+    def dexterous_mask(self, threshold: float = 0.5) -> torch.Tensor:
+        """Voxels of the dexterous workspace, ``D[v] >= threshold``. Shape: (V,) bool."""
+        return self.voxel_index >= threshold
+
+    @cached_property
+    def voxels_by_orientation(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """For each orientation bin, its reachable voxels (padded with -1) and their count.
+
+        Used to invert the map (GORM). Shape: () -> (O, L) long, (O,) long.
+        """
+        counts = self.reachable.sum(0)
+        order = torch.argsort((~self.reachable).T.to(torch.int8), dim=1, stable=True)
+        lists = order[:, : int(counts.max())]
+        pad = torch.arange(lists.shape[1], device=self.device)[None] >= counts[:, None]
+        return lists.masked_fill(pad, -1), counts
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: Path) -> Path:
+        """Writes an ``.npz`` (bit-packed bins) and returns its path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, bits=np.packbits(self.reachable.cpu().numpy().reshape(-1)),
+                 orientations=self.orientations.cpu().numpy(),
+                 header=json.dumps({"grid": asdict(self.grid), "ee_frame": self.ee_frame,
+                                    "num_bins": list(self.reachable.shape), "meta": self.meta,
+                                    "format": RM_FORMAT_VERSION}))
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: Path, device: str | torch.device = "cpu") -> ReachabilityMap:
+        """Reads a map written by :meth:`save`."""
+        with np.load(path) as data:
+            header = json.loads(str(data["header"]))
+            v, o = header["num_bins"]
+            bits = np.unpackbits(data["bits"], count=v * o).astype(bool).reshape(v, o)
+            orientations = torch.from_numpy(data["orientations"])
+        g = header["grid"]
+        grid = VoxelGrid(tuple(g["origin_m"]), g["voxel_size_m"], tuple(g["shape"]))
+        return cls(grid, orientations.to(device), torch.from_numpy(bits).to(device),
+                   header["ee_frame"], header["meta"])
+
+
+def description_hash() -> str:
+    """Hash of the robot description the RM is built from (build inputs + processed URDF)."""
+    from quadwbg_ms.robot.description import source_hash
+
+    h = hashlib.sha256(source_hash().encode())
+    h.update(robot_urdf_path("legged").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_path(config: RMConfig, root: Path | None = None) -> Path:
+    """Where the RM of ``config`` is cached: ``<cache>/reach/rm_<frame>_<key>.npz``."""
+    root = Path(root) if root is not None else cache_dir()
+    return root / "reach" / f"rm_{config.ee_frame}_{config.key(description_hash())}.npz"
+
+
+def load_or_build(config: RMConfig = RMConfig(), cache_root: Path | None = None, force: bool = False,
+                  device: str | torch.device = "cpu", progress: bool = True) -> ReachabilityMap:
+    """Loads the cached RM of ``config`` or builds and caches it.
+
+    Args:
+        config: resolution, budget and frame of the map.
+        cache_root: cache folder (default :func:`quadwbg_ms.paths.cache_dir`).
+        force: rebuild even when a cache exists.
+        device: where the returned map lives.
+        progress: show a tqdm bar while building.
+    """
+    path = cache_path(config, cache_root)
+    if path.exists() and not force:
+        t0 = time.perf_counter()
+        rm = ReachabilityMap.load(path, device)
+        logger.info("loaded RM %s in %.3f s", path.name, time.perf_counter() - t0)
+        return rm
+    from quadwbg_ms.reach.build import build_rm
+
+    rm = build_rm(config, progress=progress)
+    rm.meta["description_hash"] = description_hash()
+    rm.save(path)
+    logger.info("cached RM at %s", path)
+    return rm.to(device)

@@ -1,0 +1,32 @@
+"""The ``quadwbg`` command: help, and one-line errors with exit code 2 on bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "quadwbg_ms.cli", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_help_lists_commands():
+    out = run_cli("--help")
+    assert out.returncode == 0
+    for name in ("build-assets", "demo", "bench", "eval"):
+        assert name in out.stdout
+
+
+@pytest.mark.parametrize("args, match", [
+    (("frobnicate",), "unknown command"),
+    (("eval", "nonsense"), "unknown command"),
+    (("bench", "--only", "nope"), "unknown bench suite"),
+])
+def test_bad_input_is_one_line_exit_2(args, match):
+    out = run_cli(*args)
+    assert out.returncode == 2
+    lines = [line for line in out.stderr.strip().splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and match in lines[0]
