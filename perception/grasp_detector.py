@@ -62,7 +62,8 @@ class GraspDetectorConfig:
     scores 0, one on the line scores 1 (linear in the cosine in between)."""
     min_lateral_normal: float = 0.8
     """A contact counts as seen only if its normal's part across the approach is at least
-    this long (the pad can press on it); otherwise it gets the occluded-side prior."""
+    this long (the pad can press on it) and is then scored by the friction cone; otherwise
+    its true contact face is unseen and it gets the occluded-side prior."""
     occluded_side_prior: float = 0.4
     """Quality given to a contact whose surface faces the camera (its true contact face is
     unseen from a single view, e.g. the top edge of a box)."""
@@ -233,8 +234,8 @@ class AntipodalGraspDetector:
         side_q = []
         for sign, extreme in ((-1.0, y_min), (1.0, y_max)):
             band = slab & (np.abs(y - extreme[:, None]) <= c.contact_band_m)
-            align = np.clip((sign * n_y / lateral - cos_cone) / (1.0 - cos_cone), 0.0, 1.0) * confidence
-            q = np.maximum(align, c.occluded_side_prior * facing)
+            align = np.clip((sign * n_y / lateral - cos_cone) / (1.0 - cos_cone), 0.0, 1.0)
+            q = np.where(confidence, align, c.occluded_side_prior * facing)
             side_q.append(np.where(band, q, 0.0).sum(axis=1) / np.maximum(band.sum(axis=1), 1))
         quality = np.minimum(side_q[0], side_q[1])
         shift = 0.5 * (y_min + y_max)

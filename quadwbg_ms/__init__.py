@@ -12,5 +12,5 @@ try:
 except ImportError:  # pure use: perception / reachability only
     pass
 else:
-    from quadwbg_ms.robot import agent as _agent  # noqa: F401  (registers the agents)
     from quadwbg_ms import tasks as _tasks  # noqa: F401  (registers the tasks)
+    from quadwbg_ms.robot import agent as _agent  # noqa: F401  (registers the agents)

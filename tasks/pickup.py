@@ -11,10 +11,10 @@ import torch
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
+from quadwbg_ms.tasks.base import LOW_LEVEL_STEPS_PER_HIGH_LEVEL, QuadWBGBaseEnv, _check_choice
 
 from quadwbg_ms.objects import CATEGORIES, TRANSPARENT_CATEGORIES, load_catalog, names_in_category
 from quadwbg_ms.paths import objects_dir
-from quadwbg_ms.tasks.base import LOW_LEVEL_STEPS_PER_HIGH_LEVEL, QuadWBGBaseEnv, _check_choice
 
 SUPPORT_HEIGHTS_M = (0.0, 0.3, 0.75, 1.0)
 """Floor, box, table, shelf (the paper's reachability ablation heights)."""
@@ -235,7 +235,8 @@ class PickUpEnv(QuadWBGBaseEnv):
         lifted = (height_gain > self.lift_height_m) & (tcp_dist < self.tcp_distance_m)
         steps = self.elapsed_steps.to(torch.int32).clone()  # clone: .to() may alias the env counter
         new_step = steps != self._last_counted_step
-        self._hold_counter = torch.where(lifted, self._hold_counter + new_step.int(), torch.zeros_like(self._hold_counter))
+        self._hold_counter = torch.where(lifted, self._hold_counter + new_step.int(),
+                                         torch.zeros_like(self._hold_counter))
         self._last_counted_step = steps
         fallen = self.agent.is_fallen()
         return dict(

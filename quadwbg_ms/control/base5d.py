@@ -32,7 +32,7 @@ COMMAND_HIGH = np.array([0.8, 0.5, 1.0, spec.BODY_HEIGHT_RANGE_M[1], spec.BODY_P
 class Base5DController(PDJointPosController):
     """Integrates the lagged 5D command into virtual-joint and leg targets. Batched over envs."""
 
-    config: "Base5DControllerConfig"
+    config: Base5DControllerConfig
 
     def _initialize_action_space(self):
         self.single_action_space = spaces.Box(COMMAND_LOW, COMMAND_HIGH, dtype=np.float32)

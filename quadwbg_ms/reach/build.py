@@ -118,6 +118,7 @@ class _Builder:
 
     def ik_completion(self, progress: bool) -> None:
         cfg = self.config
+        num_o = cfg.num_orientations
         centres = self.grid.centres(_DTYPE)
         rots = quaternion_to_matrix(self.orientations)
         for rnd in range(cfg.ik_rounds):
@@ -131,17 +132,22 @@ class _Builder:
             bar = tqdm(chunks, desc=f"RM: IK completion {rnd + 1}/{cfg.ik_rounds}", unit="batch",
                        disable=not progress)
             for chunk in bar:
-                b = bins[chunk]
-                target = make_pose(rots[b % cfg.num_orientations], centres[b // cfg.num_orientations])
-                res = solve_ik_batch(self.chain, target, self.seeds[seed_bins[chunk]].to(_DTYPE), cfg.ik,
-                                     cfg.ee_frame)
+                b, sb = bins[chunk], seed_bins[chunk]
+                q_seed = self.seeds[sb].to(_DTYPE)
+                seed_pose = self.chain.fk_lean(q_seed, cfg.ee_frame)
+                # the seed's pose carried over by the bin offset: same offset inside the voxel,
+                # same rotation relative to the bin centre
+                pos = seed_pose[:, :3, 3] + centres[b // num_o] - centres[sb // num_o]
+                rel = rots[sb % num_o].transpose(1, 2) @ seed_pose[:, :3, :3]
+                target = make_pose(rots[b % num_o] @ rel, pos)
+                res = solve_ik_batch(self.chain, target, q_seed, cfg.ik, cfg.ee_frame)
                 ok = res.success.nonzero().squeeze(-1)
                 if ok.numel():
-                    jp = self.chain.joint_poses(res.qpos[ok])
-                    # the solution's own bin (it may sit just across a bin boundary)
-                    own, inside = self.bins_of(self.chain.frame_pose(jp, cfg.ee_frame))
-                    sel = inside.nonzero().squeeze(-1)
-                    filled += self.mark_free(res.qpos[ok][sel], own[sel], jp[sel])
+                    q_ok = res.qpos[ok]
+                    # mark the bin the solution lands in (the target may sit near a bin boundary)
+                    own, inside = self.bins_of(self.chain.fk_lean(q_ok, cfg.ee_frame))
+                    sel = (inside & ~self.marked[own]).nonzero().squeeze(-1)
+                    filled += self.mark_free(q_ok[sel], own[sel], self.chain.joint_poses(q_ok[sel]))
                 bar.set_postfix(filled=filled)
             self.stats["ik_problems"] += int(bins.numel())
             self.stats["ik_filled"] += filled
