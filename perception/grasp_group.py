@@ -8,7 +8,7 @@ the fingers; ``depth`` is how far the fingertips reach past ``t`` along the appr
 
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 

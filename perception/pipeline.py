@@ -195,5 +195,7 @@ class Perception:
         z = float(np.median(obj[:, 2]))
         pad = int(np.ceil(K[0, 0] * self.config.scene_margin_m / max(z, 1e-3)))
         region = np.zeros_like(mask, dtype=bool)
-        region[max(vs.min() - pad, 0):min(vs.max() + pad + 1, h), max(us.min() - pad, 0):min(us.max() + pad + 1, w)] = True
+        v0, v1 = max(vs.min() - pad, 0), min(vs.max() + pad + 1, h)
+        u0, u1 = max(us.min() - pad, 0), min(us.max() + pad + 1, w)
+        region[v0:v1, u0:u1] = True
         return region & ~mask

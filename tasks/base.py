@@ -26,30 +26,20 @@ from mani_skill.utils import sapien_utils
 from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConfig
+from quadwbg_ms.tasks.objects_scene import _check_choice
+from quadwbg_ms.tasks.sensors import D415SensorMixin
 
 from quadwbg_ms.robot import spec
 from quadwbg_ms.robot.agent import B1Z1, B1Z1Base5D
-from quadwbg_ms.robot.d415 import (
-    PROJECTOR_INTENSITY,
-    WRIST_CAMERAS,
-    attach_ir_projector,
-    d415_camera_configs,
-    parse_resolution,
-)
+from quadwbg_ms.robot.d415 import attach_ir_projector, d415_camera_configs, parse_resolution
 
 SIM_FREQ_HZ = 200
 CONTROL_FREQ_HZ = 50
 LOW_LEVEL_STEPS_PER_HIGH_LEVEL = 8
 ROBOT_MODES = {"legged": B1Z1.uid, "base_5d": B1Z1Base5D.uid}
-IR_CAMERAS = ("wrist_ir_left", "wrist_ir_right")
 
 
-def _check_choice(name: str, value, choices) -> None:
-    if value not in choices:
-        raise ValueError(f"invalid {name}={value!r}; valid choices: {', '.join(map(repr, choices))}")
-
-
-class QuadWBGBaseEnv(BaseEnv):
+class QuadWBGBaseEnv(D415SensorMixin, BaseEnv):
     """B1 + Z1 on a ground plane with the wrist D415 and a third-person camera rig.
 
     Args:
@@ -149,44 +139,6 @@ class QuadWBGBaseEnv(BaseEnv):
         obs = super()._get_obs_agent()
         obs["base_pose"] = self.base_pose.raw_pose
         return obs
-
-    # ------------------------------------------------------------------ observations
-
-    def _set_projector(self, on: bool) -> None:
-        for light in self.projector_lights:
-            light.color = [PROJECTOR_INTENSITY if on else 0.0] * 3
-
-    def capture_sensor_data(self):
-        """Capture every sensor; the IR dot projector shines only while the IR pair captures
-        (the D415's RGB camera has an IR-cut filter, and people cannot see the dots)."""
-        for name, sensor in self._sensors.items():
-            self._set_projector(name in IR_CAMERAS)
-            sensor.capture()
-        self._set_projector(False)
-
-    def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
-        raw = super()._get_obs_sensor_data(apply_texture_transforms)
-        if not apply_texture_transforms or not all(c in raw for c in WRIST_CAMERAS):
-            return raw
-        rgb_cam, left, right = (raw.pop(c) for c in WRIST_CAMERAS)
-        wrist = {}
-        if "rgb" in rgb_cam:
-            wrist["rgb"] = rgb_cam["rgb"]
-            wrist["ir_left"] = _to_grey(left["rgb"])
-            wrist["ir_right"] = _to_grey(right["rgb"])
-        if "depth" in left:
-            wrist["depth"] = left["depth"]
-        if "segmentation" in left:
-            wrist["segmentation"] = left["segmentation"]
-            wrist["segmentation_rgb"] = rgb_cam["segmentation"]
-        raw["wrist"] = wrist
-        return raw
-
-
-def _to_grey(rgb: torch.Tensor) -> torch.Tensor:
-    """ITU-R 601 luma of an (N, H, W, 3) uint8 image, as (N, H, W, 1) uint8 (the IR intensity)."""
-    weights = torch.tensor([0.299, 0.587, 0.114], device=rgb.device)
-    return (rgb.float() @ weights).round().clamp(0, 255).to(torch.uint8).unsqueeze(-1)
 
 
 __all__ = ["CONTROL_FREQ_HZ", "LOW_LEVEL_STEPS_PER_HIGH_LEVEL", "QuadWBGBaseEnv", "ROBOT_MODES", "SIM_FREQ_HZ"]

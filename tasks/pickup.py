@@ -3,18 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
-import numpy as np
 import sapien
 import torch
 from mani_skill.utils.registration import register_env
-from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 from quadwbg_ms.tasks.base import LOW_LEVEL_STEPS_PER_HIGH_LEVEL, QuadWBGBaseEnv, _check_choice
-
-from quadwbg_ms.objects import CATEGORIES, TRANSPARENT_CATEGORIES, load_catalog, names_in_category
-from quadwbg_ms.paths import objects_dir
+from quadwbg_ms.tasks.objects_scene import ObjectSceneMixin
 
 SUPPORT_HEIGHTS_M = (0.0, 0.3, 0.75, 1.0)
 """Floor, box, table, shelf (the paper's reachability ablation heights)."""
@@ -45,7 +40,7 @@ def lift_progress(height_gain_m: torch.Tensor, target_m: float) -> torch.Tensor:
 
 
 @register_env("QuadWBG-PickUp-v1", max_episode_steps=HIGH_LEVEL_EPISODE_STEPS * LOW_LEVEL_STEPS_PER_HIGH_LEVEL)
-class PickUpEnv(QuadWBGBaseEnv):
+class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
     """**Task Description:**
     The B1 + Z1 must pick up one object with its parallel gripper: walk to it, grasp it and lift
     it. This is the VBC benchmark setting that QuadWBG follows (34 objects in 7 categories).
@@ -94,31 +89,6 @@ class PickUpEnv(QuadWBGBaseEnv):
         self.reward_weights = PickUpRewardWeights()
         super().__init__(*args, **kwargs)
 
-    @staticmethod
-    def _resolve_objects(category, object_id, object_path, transparent) -> tuple[list[str], list[Path]]:
-        if object_path is not None:
-            from quadwbg_ms.objects import prepare_user_object
-
-            path = Path(object_path)
-            folder = path if path.is_dir() else prepare_user_object(path)
-            if not (folder / "meta.json").exists():
-                raise ValueError(f"object_path={object_path!r} is neither a mesh file nor a prepared object folder")
-            return [folder.name], [folder]
-        if category is not None:
-            _check_choice("object_category", category, CATEGORIES)
-        names = names_in_category(category) if category is not None else [
-            n for c in CATEGORIES for n in names_in_category(c)]
-        if object_id is not None:
-            _check_choice("object_id", object_id, names)
-            names = [object_id]
-        catalog = load_catalog()
-        if transparent:
-            names = [n for n in names if catalog[n]["category"] in TRANSPARENT_CATEGORIES]
-            if not names:
-                raise ValueError(f"transparent=True needs a category in {TRANSPARENT_CATEGORIES}; "
-                                 f"got object_category={category!r}, object_id={object_id!r}")
-        return names, [objects_dir() / n for n in names]
-
     # ------------------------------------------------------------------ scene
 
     def _load_task_scene(self, options: dict):
@@ -132,38 +102,6 @@ class PickUpEnv(QuadWBGBaseEnv):
                 base_color=[0.55, 0.42, 0.3, 1.0], roughness=0.8))
             builder.initial_pose = sapien.Pose(p=[0, 0, HIDDEN_Z_M])
             self.supports[height] = builder.build_kinematic(name=f"support_{height:.2f}m")
-
-    def _load_objects(self):
-        import json
-
-        choice = self._batched_episode_rng.choice(len(self.object_names), replace=True)
-        objs, halves, categories = [], [], []
-        pad = sapien.physx.PhysxMaterial(static_friction=1.0, dynamic_friction=1.0, restitution=0.0)
-        for i, k in enumerate(np.atleast_1d(choice)):
-            folder = self.object_dirs[int(k)]
-            meta = json.loads((folder / "meta.json").read_text())
-            builder = self.scene.create_actor_builder()
-            for part in sorted(folder.glob("collision_*.obj")):
-                builder.add_convex_collision_from_file(str(part), material=pad, density=meta["density_kg_m3"])
-            builder.add_visual_from_file(str(folder / "visual.obj"), material=self._object_material(meta))
-            builder.initial_pose = sapien.Pose(p=[0, 0, 2.0 + i])
-            builder.set_scene_idxs([i])
-            actor = builder.build(name=f"object-{i}")
-            self.remove_from_state_dict_registry(actor)
-            objs.append(actor)
-            halves.append(meta["extents_m"][2] / 2)
-            categories.append(CATEGORIES.index(meta["category"]) if meta["category"] in CATEGORIES else -1)
-        self.object = Actor.merge(objs, name="object")
-        self.add_to_state_dict_registry(self.object)
-        self.object_half_height_m = torch.tensor(halves, device=self.device)
-        self.object_category_idx = torch.tensor(categories, device=self.device)
-        self.object_instance = [self.object_names[int(k)] for k in np.atleast_1d(choice)]
-
-    def _object_material(self, meta: dict) -> sapien.render.RenderMaterial:
-        if self.transparent:
-            return sapien.render.RenderMaterial(base_color=[0.9, 0.95, 1.0, 0.15], roughness=0.02, metallic=0.0,
-                                                transmission=1.0, ior=1.5, specular=1.0)
-        return sapien.render.RenderMaterial(base_color=meta["rgba"], roughness=0.6, metallic=0.0)
 
     # ------------------------------------------------------------------ episodes
 
@@ -220,12 +158,6 @@ class PickUpEnv(QuadWBGBaseEnv):
             self._last_counted_step[env_idx] = -1
 
     # ------------------------------------------------------------------ evaluation
-
-    def object_centre(self) -> torch.Tensor:
-        """World position of the object's bounding-box centre. Shape: (N, 3)"""
-        offset = torch.zeros(self.num_envs, 3, device=self.device)
-        offset[:, 2] = self.object_half_height_m
-        return (self.object.pose * Pose.create_from_pq(offset)).p
 
     def evaluate(self):
         centre = self.object_centre()

@@ -1,14 +1,18 @@
-"""Builds the reachability map by FK sampling, then IK completion of the bins sampling missed.
+"""Builds the reachability map: FK sampling for seeds, IK at the bin centres, IK completion.
 
 1. **FK sampling.** Joint vectors ``q ~ U(lower, upper)`` in batches; FK gives the pose of the
    end-effector frame, hence a bin ``(voxel, nearest orientation)``. Only samples that land in a
-   bin not yet marked are collision-checked (one per bin per batch), so the expensive check
-   runs on a shrinking share of the samples as the map fills.
-2. **IK completion.** A missed bin next to reachable ones (a 6-neighbour voxel with the same
-   orientation reachable, or one of the nearest orientations of the same voxel reachable) gets
-   a DLS IK problem towards its centre pose (voxel centre, bin orientation), seeded by that
-   neighbour's joint vector; solutions free of collision mark the bin. Repeated
-   ``ik_rounds`` times, so filled bins seed their neighbours.
+   bin not yet hit are collision-checked (one per bin per batch), so the expensive check runs
+   on a shrinking share of the samples as the map fills. A collision-free sample marks its bin
+   *hit* (some pose in the bin is reachable) and is kept as the bin's seed.
+2. **IK at the bin centres.** Every hit bin gets a DLS IK problem towards its centre pose (voxel
+   centre, bin orientation) from its seed; a solution within the joint limits and free of
+   collision marks the bin *reachable* (Vahrenkamp-style: the bin's representative pose has a
+   valid IK solution). With 5 cm / ~30 deg bins about half of the hit bins pass: the Z1's joint
+   limits cut through many bins.
+3. **IK completion.** A bin not reachable yet, next to a reachable one (a 6-neighbour voxel with
+   the same orientation, or one of the nearest orientations of the same voxel), is tried from
+   that neighbour's centre solution; ``ik_rounds`` rounds, each seeding the next.
 """
 
 from __future__ import annotations
@@ -45,10 +49,12 @@ class _Builder:
         probe = self.chain.fk(self.chain.sample_uniform(200_000, self.gen), config.ee_frame)[:, :3, 3]
         self.grid = VoxelGrid.around(probe, config.voxel_size_m, pad_voxels=2)
         self.num_bins = self.grid.num_voxels * config.num_orientations
-        self.marked = torch.zeros(self.num_bins, dtype=torch.bool)
+        self.marked = torch.zeros(self.num_bins, dtype=torch.bool)  # hit by a collision-free sample
+        self.centre_ok = torch.zeros(self.num_bins, dtype=torch.bool)  # centre pose has an IK solution
+        self.tried = torch.zeros(self.num_bins, dtype=torch.uint8)  # centre IK attempts
         self.seeds = torch.zeros(self.num_bins, self.chain.num_joints, dtype=torch.float16)
         self.stats = {"fk_samples": 0, "fk_collision_checks": 0, "fk_outside_grid": 0,
-                      "ik_problems": 0, "ik_filled": 0}
+                      "centre_ik_problems": 0, "centre_ik_solved": 0, "ik_problems": 0, "ik_filled": 0}
 
     def bins_of(self, poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Bin ids of poses and whether they lie in the grid. Shape: (N, 4, 4) -> (N,), (N,)."""
@@ -87,18 +93,47 @@ class _Builder:
             self.mark_free(q[pick], bins[pick], self.chain.joint_poses(q[pick]))
             bar.set_postfix(reachable_bins=int(self.marked.sum()))
 
-    # ------------------------------------------------------------------ IK completion
-    def completion_candidates(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Missed bins with a reachable neighbour: (bin ids, seed bin ids, neighbour counts)."""
+    # ------------------------------------------------------------------ IK at bin centres
+    def solve_centres(self, bins: torch.Tensor, seed_bins: torch.Tensor, desc: str, progress: bool) -> int:
+        """IK towards the centre poses of ``bins`` from the seeds of ``seed_bins``; marks the solved
+        ones reachable (and hit) and stores their solutions as seeds. Returns how many."""
         cfg = self.config
         num_o = cfg.num_orientations
-        marked = self.marked.view(*self.grid.shape, num_o)
-        seed_of = torch.full(marked.shape, -1, dtype=torch.long)
-        support = torch.zeros(marked.shape, dtype=torch.int16)
-        ids = torch.arange(self.num_bins).view(marked.shape)
+        centres = self.grid.centres(_DTYPE)
+        rots = quaternion_to_matrix(self.orientations)
+        solved = 0
+        chunks = torch.split(torch.arange(bins.numel()), cfg.batch_size)
+        bar = tqdm(chunks, desc=desc, unit="batch", disable=not progress)
+        for chunk in bar:
+            b = bins[chunk]
+            target = make_pose(rots[b % num_o], centres[b // num_o])
+            res = solve_ik_batch(self.chain, target, self.seeds[seed_bins[chunk]].to(_DTYPE), cfg.ik,
+                                 cfg.ee_frame)
+            self.tried[b] += 1
+            ok = res.success.nonzero().squeeze(-1)
+            if ok.numel():
+                q_ok = res.qpos[ok]
+                free = ~self.collision.in_collision(self.chain.joint_poses(q_ok))
+                good = b[ok[free]]
+                self.centre_ok[good] = True
+                self.marked[good] = True
+                self.seeds[good] = q_ok[free].to(torch.float16)
+                solved += int(free.sum())
+            bar.set_postfix(solved=solved)
+        return solved
+
+    def completion_candidates(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Bins not reachable, tried fewer than twice, next to a reachable bin:
+        (bin ids, seed bin ids, number of reachable neighbours)."""
+        cfg = self.config
+        num_o = cfg.num_orientations
+        good = self.centre_ok.view(*self.grid.shape, num_o)
+        seed_of = torch.full(good.shape, -1, dtype=torch.long)
+        support = torch.zeros(good.shape, dtype=torch.int16)
+        ids = torch.arange(self.num_bins).view(good.shape)
         for axis in range(3):  # voxel neighbours, same orientation
             for step in (1, -1):
-                shifted = torch.roll(marked, step, dims=axis)
+                shifted = torch.roll(good, step, dims=axis)
                 src = torch.roll(ids, step, dims=axis)
                 edge = [slice(None)] * 4
                 edge[axis] = 0 if step == 1 else -1
@@ -108,47 +143,29 @@ class _Builder:
         q = self.orientations.double()
         nbr = (q @ q.T).abs().argsort(dim=1, descending=True)[:, 1 : cfg.ik_orientation_neighbours + 1]
         for k in range(nbr.shape[1]):  # orientation neighbours, same voxel
-            shifted = marked[..., nbr[:, k]]
-            src = ids[..., nbr[:, k]]
+            shifted = good[..., nbr[:, k]]
             support += shifted
-            seed_of = torch.where((seed_of < 0) & shifted, src, seed_of)
-        cand = (~marked) & (seed_of >= 0)
+            seed_of = torch.where((seed_of < 0) & shifted, ids[..., nbr[:, k]], seed_of)
+        cand = (~good) & (seed_of >= 0) & (self.tried.view(good.shape) < 2)
         bins = cand.reshape(-1).nonzero().squeeze(-1)
         return bins, seed_of.reshape(-1)[bins], support.reshape(-1)[bins]
 
+    def centre_ik(self, progress: bool) -> None:
+        hit = self.marked.nonzero().squeeze(-1)
+        solved = self.solve_centres(hit, hit, "RM: IK at bin centres", progress)
+        self.stats["centre_ik_problems"] += int(hit.numel())
+        self.stats["centre_ik_solved"] += solved
+
     def ik_completion(self, progress: bool) -> None:
         cfg = self.config
-        num_o = cfg.num_orientations
-        centres = self.grid.centres(_DTYPE)
-        rots = quaternion_to_matrix(self.orientations)
         for rnd in range(cfg.ik_rounds):
             bins, seed_bins, support = self.completion_candidates()
             if bins.numel() > cfg.ik_max_candidates:
                 keep = torch.topk(support.float() + torch.rand(bins.numel(), generator=self.gen),
                                   cfg.ik_max_candidates).indices
                 bins, seed_bins = bins[keep], seed_bins[keep]
-            filled = 0
-            chunks = torch.split(torch.arange(bins.numel()), cfg.batch_size)
-            bar = tqdm(chunks, desc=f"RM: IK completion {rnd + 1}/{cfg.ik_rounds}", unit="batch",
-                       disable=not progress)
-            for chunk in bar:
-                b, sb = bins[chunk], seed_bins[chunk]
-                q_seed = self.seeds[sb].to(_DTYPE)
-                seed_pose = self.chain.fk_lean(q_seed, cfg.ee_frame)
-                # the seed's pose carried over by the bin offset: same offset inside the voxel,
-                # same rotation relative to the bin centre
-                pos = seed_pose[:, :3, 3] + centres[b // num_o] - centres[sb // num_o]
-                rel = rots[sb % num_o].transpose(1, 2) @ seed_pose[:, :3, :3]
-                target = make_pose(rots[b % num_o] @ rel, pos)
-                res = solve_ik_batch(self.chain, target, q_seed, cfg.ik, cfg.ee_frame)
-                ok = res.success.nonzero().squeeze(-1)
-                if ok.numel():
-                    q_ok = res.qpos[ok]
-                    # mark the bin the solution lands in (the target may sit near a bin boundary)
-                    own, inside = self.bins_of(self.chain.fk_lean(q_ok, cfg.ee_frame))
-                    sel = (inside & ~self.marked[own]).nonzero().squeeze(-1)
-                    filled += self.mark_free(q_ok[sel], own[sel], self.chain.joint_poses(q_ok[sel]))
-                bar.set_postfix(filled=filled)
+            filled = self.solve_centres(bins, seed_bins, f"RM: IK completion {rnd + 1}/{cfg.ik_rounds}",
+                                        progress)
             self.stats["ik_problems"] += int(bins.numel())
             self.stats["ik_filled"] += filled
             logger.info("IK completion round %d: %d problems, %d bins filled", rnd + 1, bins.numel(), filled)
@@ -179,23 +196,27 @@ def _build(config: RMConfig, progress: bool) -> ReachabilityMap:
     builder = _Builder(config)
     builder.fk_sampling(progress)
     t_fk = time.perf_counter() - t0
-    reachable_fk = int(builder.marked.sum())
+    hit_fk = int(builder.marked.sum())
+    builder.centre_ik(progress)
     builder.ik_completion(progress)
     elapsed = time.perf_counter() - t0
-    reachable = builder.marked.view(builder.grid.num_voxels, config.num_orientations).clone()
+    shape = (builder.grid.num_voxels, config.num_orientations)
+    reachable = builder.centre_ok.view(shape).clone()
+    hit = builder.marked.view(shape).clone()
     meta = {
         "config": _config_dict(config),
         "build_time_s": elapsed,
         "fk_time_s": t_fk,
-        "reachable_bins_fk": reachable_fk,
+        "hit_bins_fk": hit_fk,
+        "hit_bins": int(hit.sum()),
         "reachable_bins": int(reachable.sum()),
         "num_bins": builder.num_bins,
         "torch_threads": torch.get_num_threads(),
         **builder.stats,
     }
-    logger.info("RM built in %.1f s: %d of %d bins reachable (%d from FK sampling)", elapsed,
-                meta["reachable_bins"], builder.num_bins, reachable_fk)
-    return ReachabilityMap(builder.grid, builder.orientations, reachable, config.ee_frame, meta)
+    logger.info("RM built in %.1f s: %d of %d bins reachable at their centre, %d hit", elapsed,
+                meta["reachable_bins"], builder.num_bins, meta["hit_bins"])
+    return ReachabilityMap(builder.grid, builder.orientations, reachable, hit, config.ee_frame, meta)
 
 
 def _config_dict(config: RMConfig) -> dict:

@@ -1,14 +1,16 @@
 """The reachability map (RM) of the arm in the body frame: storage, caching and batched queries.
 
-Layout: ``reachable[v, o]`` is True when some pose of the end-effector frame with its position
-in voxel ``v`` and its orientation nearest to ``orientations[o]`` has an IK solution within the
-joint limits and free of collision with the body.
+Layout: bin ``(v, o)`` holds the poses of the end-effector frame with their position in voxel
+``v`` and their orientation nearest to ``orientations[o]``. ``reachable[v, o]``: the bin's centre
+pose (voxel centre, bin orientation) has an IK solution within the joint limits and free of
+collision with the body; ``hit[v, o]``: some pose of the bin has one (found by FK sampling).
 
-Queries interpolate between voxel centres (trilinear weights ``w_v``) and between the ``k``
-nearest orientation bins (weights ``w_o = max(0, 1 - theta_o / kappa)``, normalised, with
-``theta_o`` the geodesic angle to bin ``o``)::
+Queries interpolate a bin score ``s = 1`` (reachable), ``lambda`` (hit only; ``partial_bin_value``)
+or 0 between voxel centres (trilinear weights ``w_v``) and between the ``k`` nearest orientation
+bins (weights ``w_o = max(0, 1 - theta_o / kappa)``, normalised, ``theta_o`` the geodesic angle
+to bin ``o``)::
 
-    reachability(T) = sum_v sum_o w_v w_o reachable[v, o]        in [0, 1]
+    reachability(T) = sum_v sum_o w_v w_o s[v, o]        in [0, 1]
 
 The voxel reachability index is ``D[v] = mean_o reachable[v, o]``; the dexterous workspace is
 ``{v : D[v] >= threshold}``.
@@ -45,7 +47,8 @@ class ReachabilityMap:
     Attributes:
         grid: the position voxels.
         orientations: orientation bin centres, unit quaternions (w, x, y, z). Shape: (O, 4).
-        reachable: reachable bins. Shape: (V, O) bool.
+        reachable: bins whose centre pose is reachable. Shape: (V, O) bool.
+        hit: bins with some reachable pose (superset of ``reachable``). Shape: (V, O) bool.
         ee_frame: the frame the map is for (``tcp`` or ``camera_link``).
         meta: build settings and figures (config, description hash, timings, counts).
     """
@@ -53,6 +56,7 @@ class ReachabilityMap:
     grid: VoxelGrid
     orientations: torch.Tensor
     reachable: torch.Tensor
+    hit: torch.Tensor
     ee_frame: str
     meta: dict = field(default_factory=dict)
 
@@ -65,9 +69,14 @@ class ReachabilityMap:
         ang.fill_diagonal_(float("inf"))
         return float(2.0 * ang.min(1).values.max())
 
+    @property
+    def partial_bin_value(self) -> float:
+        return float(self.meta.get("config", {}).get("partial_bin_value", 0.25))
+
     @cached_property
-    def _reachable_flat(self) -> torch.Tensor:
-        return self.reachable.reshape(-1).float()
+    def _score_flat(self) -> torch.Tensor:
+        score = self.reachable.float() + self.partial_bin_value * (self.hit & ~self.reachable).float()
+        return score.reshape(-1)
 
     @cached_property
     def voxel_index(self) -> torch.Tensor:
@@ -77,7 +86,7 @@ class ReachabilityMap:
     def to(self, device: str | torch.device) -> ReachabilityMap:
         """A copy on another device."""
         return ReachabilityMap(self.grid, self.orientations.to(device), self.reachable.to(device),
-                               self.ee_frame, dict(self.meta))
+                               self.hit.to(device), self.ee_frame, dict(self.meta))
 
     @property
     def device(self) -> torch.device:
@@ -105,7 +114,7 @@ class ReachabilityMap:
         w_o = w_o / w_o.sum(-1, keepdim=True).clamp_min(1e-12)
         num_o = self.orientations.shape[0]
         flat = vox[:, :, None] * num_o + ori[:, None, :]  # (N, 8, k)
-        vals = self._reachable_flat[flat]
+        vals = self._score_flat[flat]
         return (vals * w_v[:, :, None] * w_o[:, None, :]).sum((1, 2))
 
     def position_index(self, points_m: torch.Tensor) -> torch.Tensor:
@@ -116,15 +125,15 @@ class ReachabilityMap:
         vox, w_v = self.grid.trilinear(points_m.to(self.device, self.orientations.dtype))
         return (self.voxel_index[vox] * w_v).sum(-1)
 
-    def reachable_bin(self, poses: torch.Tensor) -> torch.Tensor:
-        """Whether the bin holding each pose (its voxel, its nearest orientation) is reachable.
+    def bin_of(self, poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Voxel, nearest orientation bin and inside-grid flag of poses.
 
-        Shape: (N, 4, 4) -> (N,) bool.
+        Shape: (N, 4, 4) -> (N,), (N,), (N,) bool.
         """
         poses = poses.to(self.device, self.orientations.dtype)
         vox, inside = self.grid.voxel_of(poses[:, :3, 3])
         ori, _ = self.orientation_bins(poses[:, :3, :3], 1)
-        return self.reachable[vox, ori[:, 0]] & inside
+        return vox, ori[:, 0], inside
 
     def dexterous_mask(self, threshold: float = 0.5) -> torch.Tensor:
         """Voxels of the dexterous workspace, ``D[v] >= threshold``. Shape: (V,) bool."""
@@ -149,6 +158,7 @@ class ReachabilityMap:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp.npz")
         np.savez(tmp, bits=np.packbits(self.reachable.cpu().numpy().reshape(-1)),
+                 hit_bits=np.packbits(self.hit.cpu().numpy().reshape(-1)),
                  orientations=self.orientations.cpu().numpy(),
                  header=json.dumps({"grid": asdict(self.grid), "ee_frame": self.ee_frame,
                                     "num_bins": list(self.reachable.shape), "meta": self.meta,
@@ -163,11 +173,12 @@ class ReachabilityMap:
             header = json.loads(str(data["header"]))
             v, o = header["num_bins"]
             bits = np.unpackbits(data["bits"], count=v * o).astype(bool).reshape(v, o)
+            hit = np.unpackbits(data["hit_bits"], count=v * o).astype(bool).reshape(v, o)
             orientations = torch.from_numpy(data["orientations"])
         g = header["grid"]
         grid = VoxelGrid(tuple(g["origin_m"]), g["voxel_size_m"], tuple(g["shape"]))
         return cls(grid, orientations.to(device), torch.from_numpy(bits).to(device),
-                   header["ee_frame"], header["meta"])
+                   torch.from_numpy(hit).to(device), header["ee_frame"], header["meta"])
 
 
 def description_hash() -> str:

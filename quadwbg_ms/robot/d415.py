@@ -66,7 +66,8 @@ def attach_ir_projector(link, intensity: float = PROJECTOR_INTENSITY) -> list:
     """Mount a textured spot light with the D415 pattern on every sub-scene copy of ``link``.
 
     Args:
-        link: ManiSkill ``Link`` of ``camera_link`` (one SAPIEN entity per parallel env).
+        link: ManiSkill ``Link`` of ``camera_link`` or a kinematic ``Actor`` (one SAPIEN entity
+            per parallel env).
 
     Returns:
         The light components, one per env.
@@ -83,6 +84,6 @@ def attach_ir_projector(link, intensity: float = PROJECTOR_INTENSITY) -> list:
         light.texture = texture
         light.shadow = True
         light.local_pose = sapien.Pose([0, spec.D415.projector_y_m, 0])
-        obj.entity.add_component(light)
+        getattr(obj, "entity", obj).add_component(light)  # a Link's component or an Actor's entity
         lights.append(light)
     return lights

@@ -17,6 +17,8 @@ build is deterministic (same inputs, same bytes) and makes these changes, listed
 * a second URDF, ``b1_z1_base5d.urdf``, where the trunk hangs from a fixed world root by
   virtual joints (x, y, z, yaw, pitch) for the ``base_5d`` control mode.
 * ``b1_z1_arm.urdf``: the trunk -> arm -> TCP chain alone, for ManiSkill's EE-pose controller.
+* ``floating_gripper.urdf``: the gripper alone on virtual x, y, z, rz, ry, rx joints, for the
+  grasp evaluation.
 * an SRDF that disables collisions between adjacent links (for pinocchio/mplib).
 """
 
@@ -37,7 +39,7 @@ from quadwbg_ms.robot import spec
 logger = logging.getLogger(__name__)
 
 SOURCE_URDF = "b1_description/urdf/b1-z1.urdf"
-BUILD_VERSION = 5  # bump when the build changes the output
+BUILD_VERSION = 6  # bump when the build changes the output
 
 
 @dataclass(frozen=True)
@@ -149,11 +151,14 @@ def _remove_link(robot: ET.Element, name: str) -> None:
     robot.remove(joint)
 
 
-def _add_gripper_and_camera(robot: ET.Element) -> None:
+def _add_gripper(robot: ET.Element, parent: str | None, offset_x_m: float = 0.0) -> None:
+    """The 2F-85-sized parallel gripper (gripper_base, two prismatic fingers, tcp) on ``parent``
+    (None: the caller joins ``gripper_base`` to the tree)."""
     g = spec.GRIPPER
     _add_box_link(robot, "gripper_base", g.body_mass_kg, g.body_size_m, (g.body_size_m[0] / 2, 0, 0),
                   "0.15 0.15 0.15 1")
-    _add_joint(robot, "gripper_mount", "fixed", "link06", "gripper_base", xyz=(g.flange_offset_m, 0, 0))
+    if parent is not None:
+        _add_joint(robot, "gripper_mount", "fixed", parent, "gripper_base", xyz=(offset_x_m, 0, 0))
     for side, sign in (("left", 1.0), ("right", -1.0)):
         name = f"{side}_finger"
         size = g.finger_size_m
@@ -166,6 +171,9 @@ def _add_gripper_and_camera(robot: ET.Element) -> None:
     tcp.find("inertial").append(ET.Element("inertia", dict(ixx="1e-7", iyy="1e-7", izz="1e-7",
                                                            ixy="0", ixz="0", iyz="0")))
     _add_joint(robot, "tcp_joint", "fixed", "gripper_base", "tcp", xyz=(g.tcp_x_m, 0, 0))
+
+
+def _add_camera(robot: ET.Element) -> None:
     c = spec.D415
     _add_box_link(robot, "camera_link", c.mass_kg, c.body_size_m, (-0.01, c.body_center_y_m, 0),
                   "0.3 0.3 0.32 1", collide=True)
@@ -173,23 +181,36 @@ def _add_gripper_and_camera(robot: ET.Element) -> None:
                rpy=c.mount_rpy)
 
 
+def _virtual_chain(robot: ET.Element, dofs: tuple[str, ...], child: str, prefix: str = "root") -> None:
+    """Fixed ``root`` link, then one virtual joint per dof (x, y, z prismatic; yaw/rz, pitch/ry,
+    rx revolute, in that order), ending in ``child``."""
+    axes = dict(x=(1, 0, 0), y=(0, 1, 0), z=(0, 0, 1), yaw=(0, 0, 1), pitch=(0, 1, 0),
+                rz=(0, 0, 1), ry=(0, 1, 0), rx=(1, 0, 0))
+    chain = ["root"] + [f"virtual_{d}_link" for d in dofs[:-1]] + [child]
+    for name in chain[:-1]:
+        link = _sub(robot, "link", name=name)
+        inertial = _sub(link, "inertial")
+        _sub(inertial, "mass", value="0.01")
+        _sub(inertial, "inertia", ixx="1e-4", iyy="1e-4", izz="1e-4", ixy="0", ixz="0", iyz="0")
+    for (parent, link), dof in zip(zip(chain[:-1], chain[1:]), dofs):
+        lim = spec.BASE5D_LIMITS.get(dof, (-2 * np.pi, 2 * np.pi))
+        _add_joint(robot, f"{prefix}_{dof}_joint", "prismatic" if dof in ("x", "y", "z") else "revolute",
+                   parent, link, axis=axes[dof], limit=dict(lower=lim[0], upper=lim[1], effort=1e5, velocity=10.0))
+
+
+def _floating_gripper() -> ET.Element:
+    """The gripper alone on virtual x, y, z, rz, ry, rx joints (grasp evaluation)."""
+    r = ET.Element("robot", name="floating_gripper")
+    _virtual_chain(r, ("x", "y", "z", "rz", "ry", "rx"), "gripper_base")
+    _add_gripper(r, None)
+    return r
+
+
 def _add_base5d_chain(robot: ET.Element) -> ET.Element:
     """Return a copy of the robot with the trunk driven by virtual x, y, z, yaw, pitch joints."""
     r = copy.deepcopy(robot)
     r.set("name", "b1_z1_base5d")
-    children = [("root", None)] + [(f"virtual_{n}_link", n) for n in ("x", "y", "z", "yaw")]
-    for name, _ in children:
-        link = _sub(r, "link", name=name)
-        inertial = _sub(link, "inertial")
-        _sub(inertial, "mass", value="0.01")
-        _sub(inertial, "inertia", ixx="1e-4", iyy="1e-4", izz="1e-4", ixy="0", ixz="0", iyz="0")
-    axes = dict(x=(1, 0, 0), y=(0, 1, 0), z=(0, 0, 1), yaw=(0, 0, 1), pitch=(0, 1, 0))
-    chain = ["root", "virtual_x_link", "virtual_y_link", "virtual_z_link", "virtual_yaw_link", "trunk"]
-    for (parent, child), dof in zip(zip(chain[:-1], chain[1:]), axes):
-        prismatic = dof in ("x", "y", "z")
-        lim = spec.BASE5D_LIMITS[dof]
-        _add_joint(r, f"root_{dof}_joint", "prismatic" if prismatic else "revolute", parent, child,
-                   axis=axes[dof], limit=dict(lower=lim[0], upper=lim[1], effort=1e5, velocity=10.0))
+    _virtual_chain(r, ("x", "y", "z", "yaw", "pitch"), "trunk")
     return r
 
 
@@ -265,10 +286,13 @@ def build_description(out_dir: Path, config: DescriptionConfig = DescriptionConf
             triangles[dst_name] = _decimate_to_obj(src, out_dir / "meshes" / dst_name,
                                                    config.max_visual_triangles)
             mesh.set("filename", f"meshes/{dst_name}")
-    _add_gripper_and_camera(robot)
+    _add_gripper(robot, "link06", spec.GRIPPER.flange_offset_m)
+    _add_camera(robot)
     base5d = _add_base5d_chain(robot)
     arm = _arm_only(robot)
-    for tree, name in ((robot, "b1_z1.urdf"), (base5d, "b1_z1_base5d.urdf"), (arm, "b1_z1_arm.urdf")):
+    outputs = ((robot, "b1_z1.urdf"), (base5d, "b1_z1_base5d.urdf"), (arm, "b1_z1_arm.urdf"),
+               (_floating_gripper(), "floating_gripper.urdf"))
+    for tree, name in outputs:
         ET.indent(tree)
         (out_dir / name).write_text(ET.tostring(tree, encoding="unicode") + "\n")
     _write_srdf(robot, out_dir / "b1_z1.srdf")

@@ -1,9 +1,8 @@
 """GraspGroup keeps graspnetAPI's (N, 17) layout; sorting, NMS, transforms, TCP conversion."""
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-
 from quadwbg_ms.perception import GRASP_ARRAY_LEN, GraspGroup, grasps_to_tcp_poses, tcp_poses_to_grasps
+from scipy.spatial.transform import Rotation
 
 
 def _group(n=5, seed=0):

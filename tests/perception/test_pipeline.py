@@ -4,7 +4,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from quadwbg_ms.perception import (
     Annotation,
     EmptyCloudError,

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from quadwbg_ms.perception import (
     Annotation,
     AnnotationSegmenter,

@@ -1,0 +1,236 @@
+"""Model-based 5D locomotion controller of the legged B1: trot + Raibert + closed-form leg IK.
+
+Tracks the 5D command ``[vx, vy, yaw_rate, height, pitch]`` (heading-frame m/s, rad/s, trunk
+height m, pitch rad positive nose down) with no training. Each 50 Hz control step:
+
+1. the gait clock advances (:mod:`quadwbg_ms.control.gait`, a trot by default);
+2. integrators on the errors of the filtered measured velocities, trunk height and pitch
+   correct the command fed to the feet (PD sag, foot slip, the arm's weight);
+3. stance feet move backwards under the body at the corrected hip velocity ``v + omega x p``,
+   at the corrected height below the trunk; swing feet travel from lift-off to the Raibert
+   touchdown point on a smooth bump of ``clearance_m``;
+4. the foot targets, expressed in the level heading frame, are rotated into the trunk frame by
+   the corrected pitch (so the stance legs set the body height and pitch) and turned into
+   joint targets by the closed-form IK (:func:`quadwbg_ms.control.leg_ik.leg_ik`);
+5. the caller sends the targets to the agent's ``pd_joint_pos`` leg controller.
+
+All state is batched over envs (no Python loops over envs); :meth:`reset` takes a mask, so
+partial resets work.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from quadwbg_ms.control.gait import (
+    GaitConfig,
+    gait_phase_features,
+    hip_planar_velocity,
+    leg_phases,
+    raibert_touchdown,
+    swing_height,
+    swing_progress,
+)
+from quadwbg_ms.control.leg_ik import leg_ik, nominal_foot_positions
+from quadwbg_ms.robot import spec
+
+
+@dataclass
+class ModelBased5DConfig:
+    """Gains of the model-based 5D controller."""
+
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    """Gait timing and swing shape."""
+    control_dt_s: float = 0.02
+    """Control period (s): one env step at 50 Hz."""
+    velocity_filter_s: float = 0.15
+    """Time constant of the low-pass filter on the measured velocities (s)."""
+    velocity_ki_per_s: float = 1.5
+    """Integral gain on the (filtered) vx, vy, yaw-rate errors (1/s)."""
+    height_ki_per_s: float = 3.0
+    """Integral gain on the trunk-height error (1/s)."""
+    pitch_ki_per_s: float = 3.0
+    """Integral gain on the trunk-pitch error (1/s)."""
+    max_velocity_correction: tuple[float, float, float] = (0.3, 0.3, 0.6)
+    """Bounds of the vx (m/s), vy (m/s), yaw-rate (rad/s) integrators."""
+    max_height_correction_m: float = 0.08
+    max_pitch_correction_rad: float = 0.15
+    stance_width_offset_m: float = 0.0
+    """Extra lateral spread of the nominal feet (m), positive = wider."""
+    touchdown_depth_m: float = 0.01
+    """Swing feet aim this far below the measured ground level, so they land by the end of swing (m)."""
+    target_lead_s: float = 0.0
+    """Joint targets lead the planned joint trajectory by ``lead * qdot_planned``: compensates the
+    velocity lag of the position-only PD drive (Kd / Kp = 0.02 s for the B1's legs) (s)."""
+
+
+@dataclass
+class BaseState:
+    """Measured state of the legged robot that the controller needs (world frame, batched)."""
+
+    position_m: torch.Tensor
+    """Trunk origin. Shape: (N, 3)"""
+    quat_wxyz: torch.Tensor
+    """Trunk orientation. Shape: (N, 4)"""
+    linear_velocity_m_s: torch.Tensor
+    """Trunk linear velocity, world frame. Shape: (N, 3)"""
+    angular_velocity_rad_s: torch.Tensor
+    """Trunk angular velocity, world frame. Shape: (N, 3)"""
+
+    @classmethod
+    def from_env(cls, env) -> BaseState:
+        """Read the state of a legged QuadWBG env (``env.unwrapped`` or the env itself)."""
+        u = getattr(env, "unwrapped", env)
+        pose = u.base_pose
+        robot = u.agent.robot
+        return cls(pose.p, pose.q, robot.root_linear_velocity, robot.root_angular_velocity)
+
+
+def roll_pitch_yaw(quat_wxyz: torch.Tensor) -> torch.Tensor:
+    """ZYX Euler angles (roll, pitch, yaw); pitch positive nose down. Shape: (N, 4) -> (N, 3)"""
+    w, x, y, z = quat_wxyz.unbind(-1)
+    roll = torch.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = torch.asin((2 * (w * y - x * z)).clamp(-1.0, 1.0))
+    yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return torch.stack([roll, pitch, yaw], dim=-1)
+
+
+def heading_frame_velocity(state: BaseState) -> torch.Tensor:
+    """Measured ``[vx, vy, yaw_rate]`` in the heading (yaw-only) frame. Shape: (N, 3)"""
+    yaw = roll_pitch_yaw(state.quat_wxyz)[:, 2]
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    v = state.linear_velocity_m_s
+    return torch.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], state.angular_velocity_rad_s[:, 2]],
+                       dim=1)
+
+
+def measured_command(state: BaseState) -> torch.Tensor:
+    """The achieved 5D quantities ``[vx, vy, yaw_rate, height, pitch]``. Shape: (N, 5)"""
+    rpy = roll_pitch_yaw(state.quat_wxyz)
+    return torch.cat([heading_frame_velocity(state), state.position_m[:, 2:3], rpy[:, 1:2]], dim=1)
+
+
+class ModelBased5DController:
+    """Batched model-based 5D controller; :meth:`act` returns leg joint targets.
+
+    Args:
+        num_envs: batch size N.
+        cfg: gains and gait.
+        device: torch device of the env's tensors.
+    """
+
+    def __init__(self, num_envs: int, cfg: ModelBased5DConfig | None = None, device=None):
+        self.cfg = cfg or ModelBased5DConfig()
+        self.num_envs = num_envs
+        self.device = torch.device(device or "cpu")
+        nominal = nominal_foot_positions(self.device)
+        nominal[:, 1] += torch.sign(nominal[:, 1]) * self.cfg.stance_width_offset_m
+        self.nominal_body = nominal
+        self.offsets = torch.tensor(self.cfg.gait.offsets, device=self.device)
+        n = num_envs
+        self.phase = torch.zeros(n, device=self.device)
+        self.correction = torch.zeros(n, 5, device=self.device)
+        self.velocity_filtered = torch.zeros(n, 3, device=self.device)
+        self.foot_xy = self.nominal_body[None, :, :2].repeat(n, 1, 1)
+        self.liftoff_xy = self.foot_xy.clone()
+        self.was_stance = torch.ones(n, 4, dtype=torch.bool, device=self.device)
+        self.planned_q = torch.full((n, 12), float("nan"), device=self.device)
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Reset the gait and integrators of the envs in ``mask`` (bool (N,) or indices; all if None)."""
+        if mask is None:
+            mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self.phase[mask] = 0.0
+        self.correction[mask] = 0.0
+        self.velocity_filtered[mask] = 0.0
+        self.foot_xy[mask] = self.nominal_body[:, :2]
+        self.liftoff_xy[mask] = self.nominal_body[:, :2]
+        self.was_stance[mask] = True
+        self.planned_q[mask] = float("nan")
+
+    def phase_features(self) -> torch.Tensor:
+        """Gait-phase observation of the current clock. Shape: (N, 5)"""
+        return gait_phase_features(self.phase, self.offsets, self.cfg.gait.duty)
+
+    def act(self, command: torch.Tensor, state: BaseState) -> torch.Tensor:
+        """One control step.
+
+        Args:
+            command: ``[vx, vy, yaw_rate, height, pitch]``. Shape: (N, 5)
+            state: measured trunk state.
+
+        Returns:
+            Leg joint targets in spec.LEG_JOINT_NAMES order. Shape: (N, 12)
+        """
+        cfg, gait = self.cfg, self.cfg.gait
+        dt = cfg.control_dt_s
+        command = command.to(self.device, torch.float32)
+        self.phase = torch.remainder(self.phase + dt / gait.period_s, 1.0)
+        phi = leg_phases(self.phase, self.offsets)
+        stance = phi < gait.duty
+        swing_s = (phi - gait.duty) / (1.0 - gait.duty)
+
+        measured = measured_command(state).to(self.device)
+        alpha = 1.0 - float(torch.exp(torch.tensor(-dt / cfg.velocity_filter_s)))
+        self.velocity_filtered += alpha * (measured[:, :3] - self.velocity_filtered)
+        self._integrate(command, measured)
+        eff = command + self.correction
+        height, pitch = eff[:, 3], eff[:, 4]
+
+        cos_p = torch.cos(pitch)[:, None]
+        nominal_xy = self.nominal_body[None, :, :2].repeat(self.num_envs, 1, 1)
+        nominal_xy[..., 0] = nominal_xy[..., 0] * cos_p
+        # stance: the foot stays on the ground while the body moves over it
+        rel = eff[:, None, :2] + eff[:, 2, None, None] * torch.stack([-self.foot_xy[..., 1], self.foot_xy[..., 0]], -1)
+        stance_xy = self.foot_xy - rel * dt
+        # swing: from lift-off to the Raibert touchdown point
+        lifting = ~stance & self.was_stance
+        self.liftoff_xy = torch.where(lifting[..., None], self.foot_xy, self.liftoff_xy)
+        hip_v = hip_planar_velocity(eff[:, :2], eff[:, 2], nominal_xy)
+        touchdown = raibert_touchdown(nominal_xy, hip_v, self.velocity_filtered[:, :2] - command[:, :2], gait)
+        swing_xy = self.liftoff_xy + (touchdown - self.liftoff_xy) * swing_progress(swing_s, *gait.planar_swing_window)[..., None]
+        self.foot_xy = torch.where(stance[..., None], stance_xy, swing_xy)
+        self.was_stance = stance
+
+        # stance legs: corrected commanded height and pitch (they set the body posture);
+        # swing legs: the measured posture, so the swing foot lands where the ground is
+        z_stance = (-height + spec.FOOT_RADIUS_M)[:, None].expand(-1, 4)
+        z_swing = (-measured[:, 3] + spec.FOOT_RADIUS_M - cfg.touchdown_depth_m)[:, None] \
+            + swing_height(swing_s, gait.clearance_m)
+        p_stance = _level_to_body(torch.cat([self.foot_xy, z_stance[..., None]], dim=-1), pitch)
+        rpy = roll_pitch_yaw(state.quat_wxyz.to(self.device))
+        p_swing = _level_to_body(torch.cat([self.foot_xy, z_swing[..., None]], dim=-1), rpy[:, 1], rpy[:, 0])
+        planned = leg_ik(torch.where(stance[..., None], p_stance, p_swing))
+        previous = torch.where(torch.isnan(self.planned_q), planned, self.planned_q)
+        self.planned_q = planned
+        return planned + (cfg.target_lead_s / dt) * (planned - previous)
+
+    def _integrate(self, command: torch.Tensor, measured: torch.Tensor) -> None:
+        cfg, dt = self.cfg, self.cfg.control_dt_s
+        err = torch.cat([command[:, :3] - self.velocity_filtered, command[:, 3:] - measured[:, 3:]], dim=1)
+        gains = torch.tensor([cfg.velocity_ki_per_s] * 3 + [cfg.height_ki_per_s, cfg.pitch_ki_per_s],
+                             device=self.device)
+        bound = torch.tensor([*cfg.max_velocity_correction, cfg.max_height_correction_m,
+                              cfg.max_pitch_correction_rad], device=self.device)
+        self.correction = torch.maximum(torch.minimum(self.correction + gains * err * dt, bound), -bound)
+
+
+def _level_to_body(p_level: torch.Tensor, pitch: torch.Tensor, roll: torch.Tensor | None = None) -> torch.Tensor:
+    """Rotate points of the level heading frame into a trunk frame pitched (and rolled).
+
+    ``p_body = R_x(roll)^T R_y(pitch)^T p_level`` (ZYX Euler, yaw already removed).
+    Shapes: (N, 4, 3), (N,), (N,) -> (N, 4, 3)
+    """
+    c, s = torch.cos(pitch)[:, None], torch.sin(pitch)[:, None]
+    x, y, z = p_level.unbind(-1)
+    x, z = c * x - s * z, s * x + c * z
+    if roll is not None:
+        cr, sr = torch.cos(roll)[:, None], torch.sin(roll)[:, None]
+        y, z = cr * y + sr * z, -sr * y + cr * z
+    return torch.stack([x, y, z], dim=-1)
+
+
+__all__ = ["BaseState", "ModelBased5DConfig", "ModelBased5DController", "heading_frame_velocity",
+           "measured_command", "roll_pitch_yaw"]

@@ -1,0 +1,203 @@
+"""Generalized Oriented Reachability Map (GORM, paper §III-D): feasible 6-DoF base poses of a target.
+
+Convention: a base pose is the pose of the trunk frame in the world as a 4x4 matrix
+(x forward, z up; height = trunk z above the floor z = 0); candidate orientations are stored as
+quaternions (w, x, y, z). Pitch is a rotation about the body y axis, positive nose down:
+``R_base = Rz(yaw) Ry(pitch)`` (roll = 0).
+
+Build (once per target, batched over envs): invert the RM. For ``S`` proposals per env draw
+``pitch ~ U(pitch range)``, ``yaw ~ U(-pi, pi)``; the target's orientation in the body frame is
+then ``R_o = R_base^T R_target``; draw a voxel among those where the RM bin nearest to ``R_o``
+is reachable and a position ``p_o`` in it; the base is then ``p_base = p_target - R_base p_o``.
+Keep proposals whose
+
+1. height is in the 5D controller's range and whose trunk stays above the ground (locomotion range),
+2. body spheres (trunk + leg columns) do not touch a support box (environment collision),
+3. interpolated RM reachability of ``(R_o, p_o)`` is at least the threshold,
+
+and keep ``K`` of them per env (padded by repetition), stored in the **target frame**
+(``T_target^-1 T_base``), so they move with the target and cost nothing to update.
+
+Distance and reward, each step::
+
+    d_k = ||p - p_k|| + angle(R^T R_k),     r_GORM = exp(-(min_k d_k)^2)
+
+with ``(p, R)`` the current base pose in the target frame (Euclidean in metres plus geodesic
+in radians, as in the paper).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import torch
+
+from quadwbg_ms.reach.rm import ReachabilityMap
+from quadwbg_ms.reach.so3 import invert_pose, make_pose, matrix_to_quaternion, quaternion_to_matrix, \
+    rot_y, rot_z
+from quadwbg_ms.reach.supports import BodySpheres, SupportBoxes, spheres_hit_boxes
+from quadwbg_ms.robot import spec
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GORMConfig:
+    """Settings of the GORM candidate set and reward."""
+
+    num_candidates: int = 256
+    """Candidates ``K`` kept per env (fixed size, padded by repetition)."""
+    num_proposals: int = 4096
+    """Proposals ``S`` drawn per env while building."""
+    reachability_threshold: float = 0.6
+    """Minimum interpolated RM reachability of the target from a candidate."""
+    height_range_m: tuple[float, float] = spec.BODY_HEIGHT_RANGE_M
+    """Trunk height range of the 5D controller (m above the floor)."""
+    pitch_range_rad: tuple[float, float] = spec.BODY_PITCH_RANGE_RAD
+    """Trunk pitch range of the 5D controller (rad, positive nose down)."""
+    ground_clearance_m: float = 0.05
+    """Lowest trunk-box corner must stay this high above the floor."""
+    support_margin_m: float = 0.03
+    """Clearance between the body spheres and support boxes."""
+    chunk_envs: int = 32
+    """Envs built at once (bounds the memory of the build)."""
+
+
+class GORM:
+    """GORM candidates of a batch of targets, and the reward ``exp(-(min d)^2)``.
+
+    Attributes:
+        target_pose: target grasp poses in the world. Shape: (E, 4, 4).
+        position_m: candidate base positions in the target frame. Shape: (E, K, 3).
+        quaternion: candidate base orientations in the target frame, (w, x, y, z). Shape: (E, K, 4).
+        reachability: RM reachability of the target from each candidate. Shape: (E, K).
+        num_valid: distinct feasible candidates found per env (0: none; its reward is 0). Shape: (E,).
+    """
+
+    def __init__(self, target_pose: torch.Tensor, position_m: torch.Tensor, quaternion: torch.Tensor,
+                 reachability: torch.Tensor, num_valid: torch.Tensor, config: GORMConfig):
+        self.target_pose = target_pose
+        self.position_m = position_m
+        self.quaternion = quaternion
+        self.reachability = reachability
+        self.num_valid = num_valid
+        self.config = config
+        self._target_inv = invert_pose(target_pose)
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def build(cls, target_pose_world: torch.Tensor, rm: ReachabilityMap, supports: SupportBoxes | None = None,
+              config: GORMConfig = GORMConfig(), generator: torch.Generator | None = None) -> GORM:
+        """Candidate base poses for each target.
+
+        Args:
+            target_pose_world: target grasp (TCP) poses in the world. Shape: (E, 4, 4).
+            rm: the TCP reachability map, on the device of the targets.
+            supports: environment boxes per env (tables, shelves); None: only the floor.
+            config: sizes, threshold, locomotion range.
+            generator: random generator (on the targets' device) for reproducible sets.
+        """
+        target = target_pose_world.to(rm.device, rm.orientations.dtype)
+        chunks = []
+        for start in range(0, target.shape[0], config.chunk_envs):
+            sl = slice(start, start + config.chunk_envs)
+            sup = None if supports is None else SupportBoxes(
+                supports.pose[sl].to(target), supports.half_extents_m[sl].to(target), supports.valid[sl].to(rm.device))
+            chunks.append(_build_chunk(target[sl], rm, sup, config, generator))
+        pos, quat, reach, num_valid = (torch.cat(parts) for parts in zip(*chunks))
+        if bool((num_valid == 0).any()):
+            logger.warning("GORM: %d of %d targets have no feasible base pose", int((num_valid == 0).sum()),
+                           num_valid.numel())
+        return cls(target, pos, quat, reach, num_valid, config)
+
+    def update(self, env_idx: torch.Tensor, other: GORM) -> None:
+        """Replaces the rows ``env_idx`` (partial reset) by those of ``other`` (built for them)."""
+        for name in ("target_pose", "position_m", "quaternion", "reachability", "num_valid"):
+            getattr(self, name)[env_idx] = getattr(other, name)
+        self._target_inv = invert_pose(self.target_pose)
+
+    # ------------------------------------------------------------------ per-step queries
+    def distances(self, base_pose_world: torch.Tensor) -> torch.Tensor:
+        """``d_k = ||p - p_k|| + angle(R^T R_k)`` to every candidate. Shape: (E, 4, 4) -> (E, K).
+
+        Envs without candidates get ``inf``.
+        """
+        rel = self._target_inv @ base_pose_world.to(self.target_pose)
+        q = matrix_to_quaternion(rel[:, :3, :3])
+        lin = (self.position_m - rel[:, None, :3, 3]).norm(dim=-1)
+        dot = (self.quaternion * q[:, None, :]).sum(-1).abs().clamp(max=1.0)
+        d = lin + 2.0 * torch.acos(dot)
+        return d.masked_fill((self.num_valid == 0)[:, None], float("inf"))
+
+    def min_distance(self, base_pose_world: torch.Tensor) -> torch.Tensor:
+        """Distance from each current base pose to its nearest candidate. Shape: (E, 4, 4) -> (E,)."""
+        return self.distances(base_pose_world).min(-1).values
+
+    def reward(self, base_pose_world: torch.Tensor) -> torch.Tensor:
+        """``r_GORM = exp(-(min d)^2)``, in (0, 1]; 0 for envs without candidates. Shape: (E, 4, 4) -> (E,)."""
+        return torch.exp(-self.min_distance(base_pose_world).square())
+
+    def nearest(self, base_pose_world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Index and world pose of the nearest candidate. Shape: (E, 4, 4) -> (E,), (E, 4, 4)."""
+        idx = self.distances(base_pose_world).argmin(-1)
+        world = self.candidates_world()
+        return idx, world[torch.arange(idx.numel(), device=idx.device), idx]
+
+    def candidates_world(self) -> torch.Tensor:
+        """Candidate base poses in the world. Shape: (E, K, 4, 4)."""
+        local = make_pose(quaternion_to_matrix(self.quaternion), self.position_m)
+        return self.target_pose[:, None] @ local
+
+
+def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBoxes | None,
+                 config: GORMConfig, gen: torch.Generator | None) -> tuple[torch.Tensor, ...]:
+    """Proposals, filters and selection for a chunk of envs (see the module docstring)."""
+    e, s, k = target.shape[0], config.num_proposals, config.num_candidates
+    dev, dt = target.device, target.dtype
+    rand = lambda *shape: torch.rand(*shape, generator=gen, device=dev, dtype=dt)  # noqa: E731
+    lo_p, hi_p = config.pitch_range_rad
+    pitch = lo_p + (hi_p - lo_p) * rand(e, s)
+    yaw = (2 * rand(e, s) - 1) * math.pi
+    rot_b = rot_z(yaw) @ rot_y(pitch)  # (E, S, 3, 3)
+    rot_o = rot_b.transpose(-1, -2) @ target[:, None, :3, :3]  # target orientation in the body frame
+    ori, _ = rm.orientation_bins(rot_o.reshape(-1, 3, 3), 1)
+    ori = ori.view(e, s)
+    lists, counts = rm.voxels_by_orientation
+    cnt = counts[ori]
+    slot = (rand(e, s) * cnt.clamp_min(1)).long().clamp(max=lists.shape[1] - 1)
+    vox = lists[ori, slot].clamp_min(0)
+    centres = rm.grid.centres(dt, dev)
+    p_o = centres[vox] + (rand(e, s, 3) - 0.5) * rm.grid.voxel_size_m
+    p_b = target[:, None, :3, 3] - (rot_b @ p_o[..., None]).squeeze(-1)
+    base = make_pose(rot_b, p_b)
+    # 1. locomotion range: height, trunk above the ground (roll = 0 and pitch by construction)
+    body = _body_spheres(None)
+    lo_h, hi_h = config.height_range_m
+    ok = (cnt > 0) & (p_b[..., 2] >= lo_h) & (p_b[..., 2] <= hi_h)
+    ok &= body.trunk_min_z(base) >= config.ground_clearance_m
+    # 3. reachability threshold (exact relative pose, interpolated RM)
+    reach = rm.reachability(make_pose(rot_o, p_o).reshape(-1, 4, 4)).view(e, s)
+    ok &= reach >= config.reachability_threshold
+    # 2. environment collision
+    if supports is not None and supports.valid.any():
+        centres_w, radii = body.world(base)
+        ok &= ~spheres_hit_boxes(centres_w, radii, supports, config.support_margin_m)
+    # keep K per env: random among the valid ones, then repeat them to fill the K slots
+    num_valid = ok.sum(-1)
+    order = torch.argsort(ok.to(dt) + rand(e, s) * 0.5, dim=-1, descending=True)
+    take = torch.arange(k, device=dev)[None].expand(e, k)
+    take = take % num_valid.clamp_min(1)[:, None]
+    pick = torch.gather(order, 1, take)
+    rows = torch.arange(e, device=dev)[:, None]
+    local = invert_pose(make_pose(rot_o[rows, pick], p_o[rows, pick]))  # T_target^-1 T_base
+    return (local[..., :3, 3], matrix_to_quaternion(local[..., :3, :3]), reach[rows, pick],
+            num_valid.clamp(max=k))
+
+
+@lru_cache(maxsize=1)
+def _body_spheres(_key: None = None) -> BodySpheres:
+    """One :class:`BodySpheres` per process (reads the URDF once)."""
+    return BodySpheres()
