@@ -20,6 +20,19 @@ def _workspace(cfg: WorkspaceEval) -> None:
     run(cfg.out)
 
 
+def _grasp(cfg) -> None:
+    from quadwbg_ms.eval.grasp import run
+
+    run(cfg)
+
+
+def _grasp_config():
+    from quadwbg_ms.eval.grasp import GraspEvalConfig
+
+    return GraspEvalConfig
+
+
 EVALUATIONS = {
     "workspace": (WorkspaceEval, _workspace),
+    "grasp": (_grasp_config(), _grasp),
 }

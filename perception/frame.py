@@ -54,6 +54,10 @@ class Frame:
     """Stereo baseline between IR-left and IR-right, metres."""
     timestamp_s: float | None = None
     """Capture time in seconds, if known."""
+    depth_m: np.ndarray | None = None
+    """Depth of the IR-left camera in metres (0 = invalid), when it comes from elsewhere (the
+    D415's own depth, or a simulator's ideal depth for ablations); None: stereo-match the IR pair.
+    Shape: (H, W)."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -88,3 +92,8 @@ class Frame:
         _check_transform("T_base_from_cam", self.T_base_from_cam)
         if not (np.isfinite(self.baseline_m) and self.baseline_m > 0):
             raise InvalidFrameError(f"baseline_m must be positive, got {self.baseline_m}")
+        if self.depth_m is not None:
+            depth = np.asarray(self.depth_m)
+            if depth.shape != self.ir_left.shape[:2] or not np.all(np.isfinite(depth)):
+                raise InvalidFrameError(f"depth_m must be finite with shape {self.ir_left.shape[:2]}, "
+                                        f"got {depth.shape}")

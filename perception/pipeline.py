@@ -161,11 +161,14 @@ class Perception:
     def _depth_and_registration(self, frame: Frame, timings: dict[str, float]):
         frame.validate()
         t0 = time.perf_counter()
-        depth = self.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
+        if frame.depth_m is not None:
+            depth = np.asarray(frame.depth_m, dtype=np.float32)
+        else:
+            depth = self.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
         t1 = time.perf_counter()
         maps = registration_maps(depth, frame.K_ir, frame.K_rgb, frame.T_rgb_from_irleft)
         rgb_ir = maps.warp_image(frame.rgb)
-        if self.config.fuse_rgb_edges:
+        if self.config.fuse_rgb_edges and frame.depth_m is None:
             depth = self.stereo.apply_rgb_edges(depth, rgb_ir)
         t2 = time.perf_counter()
         timings["stereo"] = 1e3 * (t1 - t0)

@@ -14,3 +14,4 @@ except ImportError:  # pure use: perception / reachability only
 else:
     from quadwbg_ms import tasks as _tasks  # noqa: F401  (registers the tasks)
     from quadwbg_ms.robot import agent as _agent  # noqa: F401  (registers the agents)
+    from quadwbg_ms.robot import floating_gripper as _floating_gripper  # noqa: F401

@@ -97,4 +97,21 @@ def leg_fk(leg_q: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, z], dim=-1) + hip_positions(leg_q.device)[None]
 
 
-__all__ = ["HIP_JOINT_XY_M", "THIGH_OFFSET_Y_M", "hip_positions", "leg_fk", "leg_ik", "nominal_foot_positions"]
+def leg_jacobian(leg_q: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
+    """Foot-position Jacobians by central differences of :func:`leg_fk` (legs are independent).
+
+    Args:
+        leg_q: joint positions. Shape: (N, 12)
+
+    Returns:
+        ``d p_foot / d q`` per leg, rows x, y, z, columns hip, thigh, calf. Shape: (N, 4, 3, 3)
+    """
+    columns = []
+    for k in range(3):
+        dq = torch.zeros(12, device=leg_q.device)
+        dq[k::3] = eps
+        columns.append((leg_fk(leg_q + dq) - leg_fk(leg_q - dq)) / (2 * eps))
+    return torch.stack(columns, dim=-1)
+
+
+__all__ = ["HIP_JOINT_XY_M", "leg_jacobian", "THIGH_OFFSET_Y_M", "hip_positions", "leg_fk", "leg_ik", "nominal_foot_positions"]

@@ -33,7 +33,7 @@ from quadwbg_ms.control.gait import (
     swing_height,
     swing_progress,
 )
-from quadwbg_ms.control.leg_ik import leg_ik, nominal_foot_positions
+from quadwbg_ms.control.leg_ik import leg_ik, leg_jacobian, nominal_foot_positions
 from quadwbg_ms.robot import spec
 
 
@@ -47,7 +47,7 @@ class ModelBased5DConfig:
     """Control period (s): one env step at 50 Hz."""
     velocity_filter_s: float = 0.15
     """Time constant of the low-pass filter on the measured velocities (s)."""
-    velocity_ki_per_s: float = 1.5
+    velocity_ki_per_s: float = 0.5
     """Integral gain on the (filtered) vx, vy, yaw-rate errors (1/s)."""
     height_ki_per_s: float = 3.0
     """Integral gain on the trunk-height error (1/s)."""
@@ -57,10 +57,22 @@ class ModelBased5DConfig:
     """Bounds of the vx (m/s), vy (m/s), yaw-rate (rad/s) integrators."""
     max_height_correction_m: float = 0.08
     max_pitch_correction_rad: float = 0.15
+    height_rate_limit_m_s: float = 0.25
+    """Slew-rate limit on the commanded height (m/s): a step in h becomes a ramp."""
+    pitch_rate_limit_rad_s: float = 0.6
+    """Slew-rate limit on the commanded pitch (rad/s)."""
     stance_width_offset_m: float = 0.0
     """Extra lateral spread of the nominal feet (m), positive = wider."""
     touchdown_depth_m: float = 0.01
     """Swing feet aim this far below the measured ground level, so they land by the end of swing (m)."""
+    robot_mass_kg: float = 61.9
+    """Mass the stance legs carry (the B1 + Z1 + gripper of the description) for the load feed-forward (kg)."""
+    leg_kp_nm_rad: float = 600.0
+    """Stiffness of the agent's leg PD drive (``quadwbg_ms.robot.agent.LEG_KP``) (Nm/rad)."""
+    load_feedforward: float = 1.3
+    """Scale of the stance-load feed-forward ``-J^T F / Kp`` added to the stance-leg targets (0 = off):
+    without it a loaded leg sags, its foot slides forward under the hip at each touchdown and the
+    trot ratchets the body backwards (measured ~0.2-0.7 m/s at zero command)."""
     target_lead_s: float = 0.0
     """Joint targets lead the planned joint trajectory by ``lead * qdot_planned``: compensates the
     velocity lag of the position-only PD drive (Kd / Kp = 0.02 s for the B1's legs) (s)."""
@@ -137,6 +149,8 @@ class ModelBased5DController:
         self.liftoff_xy = self.foot_xy.clone()
         self.was_stance = torch.ones(n, 4, dtype=torch.bool, device=self.device)
         self.planned_q = torch.full((n, 12), float("nan"), device=self.device)
+        self.posture = torch.full((n, 2), float("nan"), device=self.device)
+        """Rate-limited height and pitch command (NaN: take the measured posture at the next step)."""
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Reset the gait and integrators of the envs in ``mask`` (bool (N,) or indices; all if None)."""
@@ -149,6 +163,7 @@ class ModelBased5DController:
         self.liftoff_xy[mask] = self.nominal_body[:, :2]
         self.was_stance[mask] = True
         self.planned_q[mask] = float("nan")
+        self.posture[mask] = float("nan")
 
     def phase_features(self) -> torch.Tensor:
         """Gait-phase observation of the current clock. Shape: (N, 5)"""
@@ -173,6 +188,7 @@ class ModelBased5DController:
         swing_s = (phi - gait.duty) / (1.0 - gait.duty)
 
         measured = measured_command(state).to(self.device)
+        command = self._limit_posture_rate(command, measured)
         alpha = 1.0 - float(torch.exp(torch.tensor(-dt / cfg.velocity_filter_s)))
         self.velocity_filtered += alpha * (measured[:, :3] - self.velocity_filtered)
         self._integrate(command, measured)
@@ -203,9 +219,31 @@ class ModelBased5DController:
         rpy = roll_pitch_yaw(state.quat_wxyz.to(self.device))
         p_swing = _level_to_body(torch.cat([self.foot_xy, z_swing[..., None]], dim=-1), rpy[:, 1], rpy[:, 0])
         planned = leg_ik(torch.where(stance[..., None], p_stance, p_swing))
+        if cfg.load_feedforward:
+            planned = planned + cfg.load_feedforward * self._load_offset(planned, stance, pitch)
         previous = torch.where(torch.isnan(self.planned_q), planned, self.planned_q)
         self.planned_q = planned
         return planned + (cfg.target_lead_s / dt) * (planned - previous)
+
+    def _limit_posture_rate(self, command: torch.Tensor, measured: torch.Tensor) -> torch.Tensor:
+        cfg, dt = self.cfg, self.cfg.control_dt_s
+        self.posture = torch.where(torch.isnan(self.posture), measured[:, 3:5], self.posture)
+        rate = torch.tensor([cfg.height_rate_limit_m_s, cfg.pitch_rate_limit_rad_s], device=self.device) * dt
+        self.posture = self.posture + torch.maximum(torch.minimum(command[:, 3:5] - self.posture, rate), -rate)
+        return torch.cat([command[:, :3], self.posture], dim=1)
+
+    def _load_offset(self, leg_q: torch.Tensor, stance: torch.Tensor, pitch: torch.Tensor) -> torch.Tensor:
+        """Joint offsets ``-J^T F / Kp`` that make the PD drive hold each stance leg's share of the weight.
+
+        The ground force on a stance foot is the weight shared by the stance feet, vertical in the
+        level frame, i.e. ``W (-sin pitch, 0, cos pitch)`` in the trunk frame. Shape: (N, 12)
+        """
+        n_stance = stance.float().sum(dim=1, keepdim=True).clamp(min=1.0)
+        weight = self.cfg.robot_mass_kg * 9.81 / n_stance * stance.float()  # (N, 4)
+        up = torch.stack([-torch.sin(pitch), torch.zeros_like(pitch), torch.cos(pitch)], dim=-1)  # (N, 3)
+        force = weight[..., None] * up[:, None, :]  # (N, 4, 3)
+        torque = -torch.einsum("nlij,nli->nlj", leg_jacobian(leg_q), force)  # joint torques the drive must give
+        return (torque / self.cfg.leg_kp_nm_rad).reshape(-1, 12)
 
     def _integrate(self, command: torch.Tensor, measured: torch.Tensor) -> None:
         cfg, dt = self.cfg, self.cfg.control_dt_s

@@ -35,8 +35,10 @@ class RMConfig:
     """Joint configurations drawn uniformly within the limits for FK sampling."""
     batch_size: int = 262_144
     """Configurations per FK batch."""
-    ik_rounds: int = 1
-    """Rounds of IK completion (each may seed the next from the bins it filled)."""
+    ik_rounds: int = 0
+    """Rounds of IK completion (each may seed the next from the bins it filled). Off by default:
+    at 5 cm / 128 orientations a round of 300 k problems filled only ~4 % of them (+5 % bins)
+    for ~15 s, as FK sampling already seeds nearly every bin whose centre is reachable."""
     ik_orientation_neighbours: int = 6
     """A missed bin is tried when one of this many nearest orientations in its voxel is reachable."""
     ik_max_candidates: int = 300_000

@@ -36,8 +36,7 @@ from functools import lru_cache
 import torch
 
 from quadwbg_ms.reach.rm import ReachabilityMap
-from quadwbg_ms.reach.so3 import invert_pose, make_pose, matrix_to_quaternion, quaternion_to_matrix, \
-    rot_y, rot_z
+from quadwbg_ms.reach.so3 import invert_pose, make_pose, matrix_to_quaternion, quaternion_to_matrix, rot_y, rot_z
 from quadwbg_ms.reach.supports import BodySpheres, SupportBoxes, spheres_hit_boxes
 from quadwbg_ms.robot import spec
 
@@ -52,8 +51,9 @@ class GORMConfig:
     """Candidates ``K`` kept per env (fixed size, padded by repetition)."""
     num_proposals: int = 4096
     """Proposals ``S`` drawn per env while building."""
-    reachability_threshold: float = 0.6
-    """Minimum interpolated RM reachability of the target from a candidate."""
+    reachability_threshold: float = 0.75
+    """Minimum interpolated RM reachability of the target from a candidate (measured with the
+    default RM: 0.6 -> 90 %, 0.7 -> 98 %, 0.8 -> 99 % of candidates solved by IK)."""
     height_range_m: tuple[float, float] = spec.BODY_HEIGHT_RANGE_M
     """Trunk height range of the 5D controller (m above the floor)."""
     pitch_range_rad: tuple[float, float] = spec.BODY_PITCH_RANGE_RAD
@@ -174,22 +174,28 @@ def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBox
     p_b = target[:, None, :3, 3] - (rot_b @ p_o[..., None]).squeeze(-1)
     base = make_pose(rot_b, p_b)
     # 1. locomotion range: height, trunk above the ground (roll = 0 and pitch by construction)
-    body = _body_spheres(None)
+    body = _body_spheres()
     lo_h, hi_h = config.height_range_m
     ok = (cnt > 0) & (p_b[..., 2] >= lo_h) & (p_b[..., 2] <= hi_h)
     ok &= body.trunk_min_z(base) >= config.ground_clearance_m
+    # the costly filters run on the survivors only (flattened, then scattered back)
+    env_i, prop_i = ok.nonzero(as_tuple=True)
     # 3. reachability threshold (exact relative pose, interpolated RM)
-    reach = rm.reachability(make_pose(rot_o, p_o).reshape(-1, 4, 4)).view(e, s)
+    reach = torch.zeros(e, s, dtype=dt, device=dev)
+    reach[env_i, prop_i] = rm.reachability(make_pose(rot_o[env_i, prop_i], p_o[env_i, prop_i]))
     ok &= reach >= config.reachability_threshold
     # 2. environment collision
-    if supports is not None and supports.valid.any():
-        centres_w, radii = body.world(base)
-        ok &= ~spheres_hit_boxes(centres_w, radii, supports, config.support_margin_m)
+    if supports is not None and bool(supports.valid.any()):
+        env_i, prop_i = ok.nonzero(as_tuple=True)
+        centres_w, radii = body.world(base[env_i, prop_i])  # (P, M, 3)
+        sub = SupportBoxes(supports.pose[env_i], supports.half_extents_m[env_i], supports.valid[env_i])
+        hit = spheres_hit_boxes(centres_w[:, None], radii, sub, config.support_margin_m)[:, 0]
+        ok[env_i[hit], prop_i[hit]] = False
     # keep K per env: random among the valid ones, then repeat them to fill the K slots
     num_valid = ok.sum(-1)
-    order = torch.argsort(ok.to(dt) + rand(e, s) * 0.5, dim=-1, descending=True)
-    take = torch.arange(k, device=dev)[None].expand(e, k)
-    take = take % num_valid.clamp_min(1)[:, None]
+    kk = min(k, s)
+    order = torch.topk(ok.to(dt) + rand(e, s) * 0.5, kk, dim=-1).indices  # valid ones first
+    take = torch.arange(k, device=dev)[None].expand(e, k) % num_valid.clamp(1, kk)[:, None]
     pick = torch.gather(order, 1, take)
     rows = torch.arange(e, device=dev)[:, None]
     local = invert_pose(make_pose(rot_o[rows, pick], p_o[rows, pick]))  # T_target^-1 T_base
@@ -198,6 +204,6 @@ def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBox
 
 
 @lru_cache(maxsize=1)
-def _body_spheres(_key: None = None) -> BodySpheres:
+def _body_spheres() -> BodySpheres:
     """One :class:`BodySpheres` per process (reads the URDF once)."""
     return BodySpheres()

@@ -32,7 +32,7 @@ import torch
 from quadwbg_ms.paths import cache_dir, robot_urdf_path
 from quadwbg_ms.reach.config import RM_FORMAT_VERSION, RMConfig
 from quadwbg_ms.reach.grid import VoxelGrid
-from quadwbg_ms.reach.so3 import matrix_to_quaternion
+from quadwbg_ms.reach.so3 import quaternion_to_matrix
 
 logger = logging.getLogger(__name__)
 
@@ -75,8 +75,14 @@ class ReachabilityMap:
 
     @cached_property
     def _score_flat(self) -> torch.Tensor:
+        """Bin scores ``s`` as uint8 levels ``round(s * 255)`` (a 4x smaller table to gather from)."""
         score = self.reachable.float() + self.partial_bin_value * (self.hit & ~self.reachable).float()
-        return score.reshape(-1)
+        return torch.round(score.reshape(-1) * 255.0).to(torch.uint8)
+
+    @cached_property
+    def _bin_rot_flat(self) -> torch.Tensor:
+        """Bin rotation matrices, flattened and transposed. Shape: (9, O)."""
+        return quaternion_to_matrix(self.orientations).reshape(-1, 9).T.contiguous()
 
     @cached_property
     def voxel_index(self) -> torch.Tensor:
@@ -98,9 +104,10 @@ class ReachabilityMap:
 
         Shape: (N, 3, 3) -> (N, k) long, (N, k) rad.
         """
-        q = matrix_to_quaternion(rot).to(self.orientations.dtype)
-        dot, idx = (q @ self.orientations.T).abs().topk(k, dim=-1)
-        return idx, 2.0 * torch.acos(dot.clamp(max=1.0))
+        # trace(R_o^T R) = <R_o, R>_F = 1 + 2 cos(theta): one product against all bins
+        scores = rot.reshape(-1, 9).to(self._bin_rot_flat.dtype) @ self._bin_rot_flat
+        score, idx = _top_k_small(scores, k)
+        return idx, torch.acos(((score - 1.0) * 0.5).clamp(-1.0, 1.0))
 
     def reachability(self, poses: torch.Tensor) -> torch.Tensor:
         """Interpolated reachability of end-effector poses given in the body frame.
@@ -114,7 +121,7 @@ class ReachabilityMap:
         w_o = w_o / w_o.sum(-1, keepdim=True).clamp_min(1e-12)
         num_o = self.orientations.shape[0]
         flat = vox[:, :, None] * num_o + ori[:, None, :]  # (N, 8, k)
-        vals = self._score_flat[flat]
+        vals = self._score_flat[flat].to(w_v.dtype) * (1.0 / 255.0)
         return (vals * w_v[:, :, None] * w_o[:, None, :]).sum((1, 2))
 
     def position_index(self, points_m: torch.Tensor) -> torch.Tensor:
@@ -139,6 +146,33 @@ class ReachabilityMap:
         """Voxels of the dexterous workspace, ``D[v] >= threshold``. Shape: (V,) bool."""
         return self.voxel_index >= threshold
 
+    def tracking_sphere(self, threshold: float = 0.2, prefer_point_m: torch.Tensor | None = None
+                        ) -> tuple[torch.Tensor, float]:
+        """Largest sphere inside the dexterous workspace of this map's frame (paper §III-C).
+
+        The dexterous voxels ``D[v] >= threshold`` are eroded by a Euclidean distance transform;
+        the centre is the voxel farthest from any non-dexterous voxel (ties: the one nearest to
+        ``prefer_point_m``, default the dexterous voxels' centroid) and the radius is that
+        distance less half a voxel. Build the map with ``ee_frame="camera_link"`` for the wrist
+        camera's sphere (what the manipulation module uses), ``tcp`` for the gripper's.
+
+        Returns:
+            centre in the body frame (3,) in metres, radius in metres.
+        """
+        from scipy.ndimage import distance_transform_edt
+
+        mask = self.dexterous_mask(threshold).cpu().view(self.grid.shape).numpy()
+        if not mask.any():
+            raise ValueError(f"no voxel has a reachability index >= {threshold}")
+        dist = distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1, 1:-1].reshape(-1)
+        centres = self.grid.centres(torch.float64)
+        best = torch.from_numpy(np.flatnonzero(dist >= dist.max() - 1e-9))
+        ref = centres[torch.from_numpy(mask.reshape(-1))].mean(0) if prefer_point_m is None \
+            else torch.as_tensor(prefer_point_m, dtype=torch.float64)
+        pick = best[(centres[best] - ref).norm(dim=-1).argmin()]
+        radius = (float(dist.max()) - 0.5) * self.grid.voxel_size_m
+        return centres[pick], max(radius, 0.0)
+
     @cached_property
     def voxels_by_orientation(self) -> tuple[torch.Tensor, torch.Tensor]:
         """For each orientation bin, its reachable voxels (padded with -1) and their count.
@@ -146,10 +180,12 @@ class ReachabilityMap:
         Used to invert the map (GORM). Shape: () -> (O, L) long, (O,) long.
         """
         counts = self.reachable.sum(0)
-        order = torch.argsort((~self.reachable).T.to(torch.int8), dim=1, stable=True)
-        lists = order[:, : int(counts.max())]
-        pad = torch.arange(lists.shape[1], device=self.device)[None] >= counts[:, None]
-        return lists.masked_fill(pad, -1), counts
+        ori, vox = self.reachable.T.nonzero(as_tuple=True)  # sorted by orientation
+        start = torch.cumsum(counts, 0) - counts
+        slot = torch.arange(ori.numel(), device=self.device) - start[ori]
+        lists = torch.full((counts.numel(), max(int(counts.max()), 1)), -1, dtype=torch.long, device=self.device)
+        lists[ori, slot] = vox
+        return lists, counts
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: Path) -> Path:
@@ -179,6 +215,27 @@ class ReachabilityMap:
         grid = VoxelGrid(tuple(g["origin_m"]), g["voxel_size_m"], tuple(g["shape"]))
         return cls(grid, orientations.to(device), torch.from_numpy(bits).to(device),
                    torch.from_numpy(hit).to(device), header["ee_frame"], header["meta"])
+
+
+def _top_k_small(scores: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``torch.topk`` for a small ``k``: ``k`` rounds of ``amax``, the index of the maximum read
+    off its mask by a product with ``0..M-1`` (on the CPU, ``topk``/``argmax`` along a row are
+    10-20x slower than ``amax``). Exact ties (measure zero for real poses) would merge indices;
+    they are clamped into range.
+
+    Shape: (N, M) -> (N, k), (N, k) long.
+    """
+    positions = torch.arange(scores.shape[-1], dtype=scores.dtype, device=scores.device)
+    vals, idxs = [], []
+    work = scores
+    for _ in range(k):  # k is 1..8, not a loop over samples
+        val = work.amax(dim=-1, keepdim=True)
+        is_max = work >= val
+        idx = (is_max.to(scores.dtype) @ positions).round().long().clamp(max=scores.shape[-1] - 1)
+        vals.append(val)
+        idxs.append(idx[:, None])
+        work = work.masked_fill(is_max, float("-inf"))
+    return torch.cat(vals, -1), torch.cat(idxs, -1)
 
 
 def description_hash() -> str:

@@ -39,7 +39,7 @@ from quadwbg_ms.robot import spec
 logger = logging.getLogger(__name__)
 
 SOURCE_URDF = "b1_description/urdf/b1-z1.urdf"
-BUILD_VERSION = 6  # bump when the build changes the output
+BUILD_VERSION = 7  # bump when the build changes the output
 
 
 @dataclass(frozen=True)
@@ -181,7 +181,7 @@ def _add_camera(robot: ET.Element) -> None:
                rpy=c.mount_rpy)
 
 
-def _virtual_chain(robot: ET.Element, dofs: tuple[str, ...], child: str, prefix: str = "root") -> None:
+def _virtual_chain(robot: ET.Element, dofs: tuple[str, ...], child: str, limits: dict, prefix: str = "root") -> None:
     """Fixed ``root`` link, then one virtual joint per dof (x, y, z prismatic; yaw/rz, pitch/ry,
     rx revolute, in that order), ending in ``child``."""
     axes = dict(x=(1, 0, 0), y=(0, 1, 0), z=(0, 0, 1), yaw=(0, 0, 1), pitch=(0, 1, 0),
@@ -193,7 +193,7 @@ def _virtual_chain(robot: ET.Element, dofs: tuple[str, ...], child: str, prefix:
         _sub(inertial, "mass", value="0.01")
         _sub(inertial, "inertia", ixx="1e-4", iyy="1e-4", izz="1e-4", ixy="0", ixz="0", iyz="0")
     for (parent, link), dof in zip(zip(chain[:-1], chain[1:]), dofs):
-        lim = spec.BASE5D_LIMITS.get(dof, (-2 * np.pi, 2 * np.pi))
+        lim = limits[dof]
         _add_joint(robot, f"{prefix}_{dof}_joint", "prismatic" if dof in ("x", "y", "z") else "revolute",
                    parent, link, axis=axes[dof], limit=dict(lower=lim[0], upper=lim[1], effort=1e5, velocity=10.0))
 
@@ -201,7 +201,9 @@ def _virtual_chain(robot: ET.Element, dofs: tuple[str, ...], child: str, prefix:
 def _floating_gripper() -> ET.Element:
     """The gripper alone on virtual x, y, z, rz, ry, rx joints (grasp evaluation)."""
     r = ET.Element("robot", name="floating_gripper")
-    _virtual_chain(r, ("x", "y", "z", "rz", "ry", "rx"), "gripper_base")
+    wide = dict(x=(-10.0, 10.0), y=(-10.0, 10.0), z=(-1.0, 10.0), rz=(-2 * np.pi, 2 * np.pi),
+                ry=(-2 * np.pi, 2 * np.pi), rx=(-2 * np.pi, 2 * np.pi))
+    _virtual_chain(r, ("x", "y", "z", "rz", "ry", "rx"), "gripper_base", wide)
     _add_gripper(r, None)
     return r
 
@@ -210,7 +212,7 @@ def _add_base5d_chain(robot: ET.Element) -> ET.Element:
     """Return a copy of the robot with the trunk driven by virtual x, y, z, yaw, pitch joints."""
     r = copy.deepcopy(robot)
     r.set("name", "b1_z1_base5d")
-    _virtual_chain(r, ("x", "y", "z", "yaw", "pitch"), "trunk")
+    _virtual_chain(r, ("x", "y", "z", "yaw", "pitch"), "trunk", spec.BASE5D_LIMITS)
     return r
 
 

@@ -25,7 +25,10 @@ def hold_stand_action(env) -> torch.Tensor:
 @pytest.mark.parametrize("env_id", TASK_IDS)
 def test_tasks_are_registered(env_id):
     assert env_id in REGISTERED_ENVS
-    assert REGISTERED_ENVS[env_id].max_episode_steps == 150 * 8
+
+
+def test_pickup_episode_is_150_high_level_steps():
+    assert REGISTERED_ENVS["QuadWBG-PickUp-v1"].max_episode_steps == 150 * 8
 
 
 def test_visual_observation_keys_and_shapes(make_env):

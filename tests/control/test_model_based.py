@@ -1,0 +1,84 @@
+"""The model-based 5D controller: batched state handling, and walking the legged B1 + Z1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from quadwbg_ms.control.model_based import BaseState, ModelBased5DConfig, ModelBased5DController, roll_pitch_yaw
+from quadwbg_ms.robot.agent import LEG_KP
+
+
+def _standing_state(n: int) -> BaseState:
+    p = torch.zeros(n, 3)
+    p[:, 2] = 0.54
+    q = torch.zeros(n, 4)
+    q[:, 0] = 1.0
+    return BaseState(p, q, torch.zeros(n, 3), torch.zeros(n, 3))
+
+
+def test_gains_match_the_agent():
+    assert ModelBased5DConfig().leg_kp_nm_rad == LEG_KP
+
+
+def test_roll_pitch_yaw_sign_convention():
+    pitch = 0.3  # nose down = positive rotation about y
+    q = torch.tensor([[np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0]])
+    assert roll_pitch_yaw(q)[0].tolist() == pytest.approx([0.0, pitch, 0.0], abs=1e-6)
+
+
+def test_controller_is_batched_and_resets_per_env():
+    ctrl = ModelBased5DController(3)
+    command = torch.tensor([[0.5, 0.0, 0.0, 0.54, 0.0], [0.0, 0.0, 0.0, 0.45, 0.2], [0.0, 0.3, 0.5, 0.5, 0.0]])
+    for _ in range(7):
+        out = ctrl.act(command, _standing_state(3))
+    assert out.shape == (3, 12) and torch.isfinite(out).all()
+    single = ModelBased5DController(1)
+    for _ in range(7):
+        ref = single.act(command[1:2], _standing_state(1))
+    assert torch.allclose(out[1], ref[0], atol=1e-5)  # envs do not interact
+    ctrl.reset(torch.tensor([False, True, False]))
+    assert ctrl.phase[1] == 0 and ctrl.phase[0] > 0
+
+
+@pytest.fixture(scope="module")
+def loco_env():
+    import gymnasium as gym
+    import quadwbg_ms.tasks.loco5d  # noqa: F401
+    from quadwbg_ms.tasks.loco5d import Loco5DConfig, Loco5DRandomization
+
+    cfg = Loco5DConfig(command_resample_s=100.0, randomization=Loco5DRandomization(enabled=False))
+    env = gym.make("QuadWBG-Loco5D-v1", obs_mode="state", loco_config=cfg)
+    yield env
+    env.close()
+
+
+def _drive(env, ctrl, command, steps):
+    u = env.unwrapped
+    u.command[:] = torch.tensor(command)
+    log = []
+    for _ in range(steps):
+        legs = ctrl.act(u.command, BaseState.from_env(u))
+        env.step(torch.cat([legs, u.arm_target(), torch.full((1, 1), 0.04)], dim=1))
+        assert not bool(u.agent.is_fallen()[0])
+        log.append(u.achieved_command()[0].numpy())
+    return np.array(log)
+
+
+def test_walks_the_legged_robot_with_the_arm_moving(loco_env):
+    loco_env.reset(seed=3)
+    ctrl = ModelBased5DController(1)
+    u = loco_env.unwrapped
+    start = u.base_pose.p[0, :2].clone()
+    forward = _drive(loco_env, ctrl, [0.5, 0.0, 0.0, 0.54, 0.0], 150)
+    moved = float(torch.linalg.norm(u.base_pose.p[0, :2] - start))
+    settled = forward[50:]
+    assert settled[:, 0].mean() == pytest.approx(0.5, abs=0.08)
+    assert abs(settled[:, 1].mean()) < 0.08
+    assert moved > 1.0
+    turn = _drive(loco_env, ctrl, [0.0, 0.2, 0.6, 0.44, 0.2], 150)[75:]
+    assert turn[:, 2].mean() == pytest.approx(0.6, abs=0.12)
+    assert turn[:, 1].mean() == pytest.approx(0.2, abs=0.08)
+    assert np.abs(turn[:, 3] - 0.44).mean() < 0.03
+    assert np.abs(turn[:, 4] - 0.2).mean() < 0.05
