@@ -107,6 +107,7 @@ def run_trial(env, perception, seed: int, variant: str) -> dict:
     from quadwbg_ms.perception.metrics import mask_iou
 
     from quadwbg_ms.perception_io import frame_from_obs, target_mask
+    from quadwbg_ms.robot import spec
 
     obs, _ = env.reset(seed=seed)
     u = env.unwrapped
@@ -120,7 +121,9 @@ def run_trial(env, perception, seed: int, variant: str) -> dict:
         return dict(record, outcome="no_grasp", reason=f"{type(exc).__name__}: {exc}")
     if len(grasps) == 0:
         return dict(record, outcome="no_grasp", reason="no collision-free grasp")
-    tcp = grasps_to_tcp_poses(grasps[:1], frame.T_base_from_cam)[0]
+    # graspnet's depth is how far the fingertips reach past the grasp point: align our fingertips
+    offset = float(grasps.depths[0]) - spec.GRIPPER.fingertip_beyond_tcp_m
+    tcp = grasps_to_tcp_poses(grasps[:1], frame.T_base_from_cam, approach_offset_m=offset)[0]
     record.update(grasp_width_m=float(grasps.widths[0]), grasp_score=float(grasps.scores[0]))
     return dict(record, outcome=execute_grasp(env, tcp))
 

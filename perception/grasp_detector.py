@@ -69,6 +69,11 @@ class GraspDetectorConfig:
     unseen from a single view, e.g. the top edge of a box)."""
     approach_weight: float = 0.5
     """Share of the score that rewards approaching along the camera ray."""
+    centre_weight: float = 0.4
+    """Share of the score that rewards grasp centres near the target's centroid (measured across
+    the approach axis): grasps through the middle hold with less torque and do not pinch corners."""
+    centre_sigma_m: float = 0.03
+    """Length scale of the centring term ``exp(-(d / sigma)^2)``."""
     min_score: float = 0.2
     """Grasps below this score are dropped ("no grasp" rather than a bad one)."""
     max_scene_points_inside: int = 2
@@ -167,7 +172,11 @@ class AntipodalGraspDetector:
         view = t - vp
         view /= np.linalg.norm(view, axis=1, keepdims=True)
         approach_align = np.clip(np.einsum("ij,ij->i", R[:, :, 0], view), 0.0, 1.0)
-        score = quality * ((1.0 - c.approach_weight) + c.approach_weight * approach_align)
+        offset = t - centroid
+        offset -= np.einsum("ij,ij->i", offset, R[:, :, 0])[:, None] * R[:, :, 0]  # across the approach
+        centring = np.exp(-np.sum(offset * offset, axis=1) / c.centre_sigma_m ** 2)
+        score = quality * ((1.0 - c.approach_weight) + c.approach_weight * approach_align) \
+            * ((1.0 - c.centre_weight) + c.centre_weight * centring)
         keep = score >= c.min_score
         order = np.argsort(-score[keep])[: c.stage2_candidates]
         R, t, width, score = (x[keep][order] for x in (R, t, width, score))

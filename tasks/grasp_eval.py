@@ -91,7 +91,8 @@ class GraspEvalEnv(ObjectSceneMixin, D415SensorMixin, BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self):
-        pose = sapien_utils.look_at(eye=[0.9, -0.9, 1.2], target=[0.0, 0.0, 0.3 + TABLE_HEIGHT_M * self.on_table])
+        pose = sapien_utils.look_at(eye=[0.35, -0.35, 0.35 + TABLE_HEIGHT_M * self.on_table],
+                                    target=[0.0, 0.0, 0.08 + TABLE_HEIGHT_M * self.on_table])
         return [CameraConfig("render_camera", pose=pose, width=512, height=384, fov=0.9, near=0.02, far=20)]
 
     def _load_agent(self, options: dict):

@@ -21,6 +21,7 @@ import torch
 from gymnasium import spaces
 from mani_skill.agents.controllers.pd_joint_pos import PDJointPosController, PDJointPosControllerConfig
 
+from quadwbg_ms.control.base5d_fitted import FITTED_LAG_TAU_S
 from quadwbg_ms.robot import spec
 from quadwbg_ms.robot.legs import leg_qpos
 
@@ -83,8 +84,10 @@ class Base5DControllerConfig(PDJointPosControllerConfig):
     damping: float = 2e4
     force_limit: float = 1e6
     normalize_action: bool = False
-    lag_tau_s: float = 0.15
-    """Time constant of the first-order lag between command and applied command (s)."""
+    lag_tau_s: float = FITTED_LAG_TAU_S
+    """Time constant of the first-order lag between command and applied command (s); default: fitted
+    to the legged model-based controller (``quadwbg_ms.control.base5d_fitted``)."""
     noise_std: tuple[float, float, float, float, float] | None = None
-    """Std of the tracking noise per command dimension; None = noiseless."""
+    """Std of the tracking noise per command dimension; None = noiseless. The fitted residual of the
+    legged controller is ``quadwbg_ms.control.base5d_fitted.FITTED_NOISE_STD``."""
     controller_cls = Base5DController

@@ -114,4 +114,5 @@ def leg_jacobian(leg_q: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
     return torch.stack(columns, dim=-1)
 
 
-__all__ = ["HIP_JOINT_XY_M", "leg_jacobian", "THIGH_OFFSET_Y_M", "hip_positions", "leg_fk", "leg_ik", "nominal_foot_positions"]
+__all__ = ["HIP_JOINT_XY_M", "THIGH_OFFSET_Y_M", "hip_positions", "leg_fk", "leg_ik", "leg_jacobian",
+           "nominal_foot_positions"]

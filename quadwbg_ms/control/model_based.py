@@ -9,9 +9,14 @@ height m, pitch rad positive nose down) with no training. Each 50 Hz control ste
 3. stance feet move backwards under the body at the corrected hip velocity ``v + omega x p``,
    at the corrected height below the trunk; swing feet travel from lift-off to the Raibert
    touchdown point on a smooth bump of ``clearance_m``;
-4. the foot targets, expressed in the level heading frame, are rotated into the trunk frame by
-   the corrected pitch (so the stance legs set the body height and pitch) and turned into
-   joint targets by the closed-form IK (:func:`quadwbg_ms.control.leg_ik.leg_ik`);
+4. stance-foot targets, in the level heading frame, are rotated into the trunk frame by the
+   corrected commanded pitch (so the stance legs set body height and pitch); swing-foot
+   targets by the measured roll and pitch and the measured height (so they land on the
+   ground); the closed-form IK (:func:`quadwbg_ms.control.leg_ik.leg_ik`) gives joint targets;
+   stance legs get a load feed-forward ``-J^T F / Kp`` (their share of the weight), without
+   which each loaded leg sags, its foot slides under the hip at touchdown and the trot
+   ratchets the robot backwards (measured 0.2-0.7 m/s at zero command);
+   posture commands are slew-rate limited (0.25 m/s, 0.6 rad/s);
 5. the caller sends the targets to the agent's ``pd_joint_pos`` leg controller.
 
 All state is batched over envs (no Python loops over envs); :meth:`reset` takes a mask, so
@@ -206,7 +211,8 @@ class ModelBased5DController:
         self.liftoff_xy = torch.where(lifting[..., None], self.foot_xy, self.liftoff_xy)
         hip_v = hip_planar_velocity(eff[:, :2], eff[:, 2], nominal_xy)
         touchdown = raibert_touchdown(nominal_xy, hip_v, self.velocity_filtered[:, :2] - command[:, :2], gait)
-        swing_xy = self.liftoff_xy + (touchdown - self.liftoff_xy) * swing_progress(swing_s, *gait.planar_swing_window)[..., None]
+        progress = swing_progress(swing_s, *gait.planar_swing_window)[..., None]
+        swing_xy = self.liftoff_xy + (touchdown - self.liftoff_xy) * progress
         self.foot_xy = torch.where(stance[..., None], stance_xy, swing_xy)
         self.was_stance = stance
 

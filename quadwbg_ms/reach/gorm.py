@@ -47,7 +47,7 @@ logger = logging.getLogger(__name__)
 class GORMConfig:
     """Settings of the GORM candidate set and reward."""
 
-    num_candidates: int = 256
+    num_candidates: int = 128
     """Candidates ``K`` kept per env (fixed size, padded by repetition)."""
     num_proposals: int = 4096
     """Proposals ``S`` drawn per env while building."""
@@ -86,6 +86,12 @@ class GORM:
         self.num_valid = num_valid
         self.config = config
         self._target_inv = invert_pose(target_pose)
+        self._cache_tables()
+
+    def _cache_tables(self) -> None:
+        """Per-step tables: flattened candidate rotations (E, K, 9) and squared norms (E, K)."""
+        self._rot_flat = quaternion_to_matrix(self.quaternion).flatten(-2)
+        self._pos_sq = self.position_m.square().sum(-1)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -116,8 +122,9 @@ class GORM:
     def update(self, env_idx: torch.Tensor, other: GORM) -> None:
         """Replaces the rows ``env_idx`` (partial reset) by those of ``other`` (built for them)."""
         for name in ("target_pose", "position_m", "quaternion", "reachability", "num_valid"):
-            getattr(self, name)[env_idx] = getattr(other, name)
+            getattr(self, name)[env_idx] = getattr(other, name).to(getattr(self, name))
         self._target_inv = invert_pose(self.target_pose)
+        self._cache_tables()
 
     # ------------------------------------------------------------------ per-step queries
     def distances(self, base_pose_world: torch.Tensor) -> torch.Tensor:
@@ -126,10 +133,11 @@ class GORM:
         Envs without candidates get ``inf``.
         """
         rel = self._target_inv @ base_pose_world.to(self.target_pose)
-        q = matrix_to_quaternion(rel[:, :3, :3])
-        lin = (self.position_m - rel[:, None, :3, 3]).norm(dim=-1)
-        dot = (self.quaternion * q[:, None, :]).sum(-1).abs().clamp(max=1.0)
-        d = lin + 2.0 * torch.acos(dot)
+        p = rel[:, :3, 3]
+        # ||p_k - p||^2 = |p_k|^2 + |p|^2 - 2 p_k.p  and  trace(R_k^T R) = 1 + 2 cos(angle), as products
+        lin_sq = self._pos_sq + p.square().sum(-1, keepdim=True) - 2.0 * (self.position_m @ p[:, :, None]).squeeze(-1)
+        trace = (self._rot_flat @ rel[:, :3, :3].reshape(-1, 9, 1)).squeeze(-1)
+        d = lin_sq.clamp_min(0.0).sqrt() + torch.acos(((trace - 1.0) * 0.5).clamp(-1.0, 1.0))
         return d.masked_fill((self.num_valid == 0)[:, None], float("inf"))
 
     def min_distance(self, base_pose_world: torch.Tensor) -> torch.Tensor:

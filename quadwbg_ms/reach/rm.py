@@ -6,9 +6,10 @@ pose (voxel centre, bin orientation) has an IK solution within the joint limits 
 collision with the body; ``hit[v, o]``: some pose of the bin has one (found by FK sampling).
 
 Queries interpolate a bin score ``s = 1`` (reachable), ``lambda`` (hit only; ``partial_bin_value``)
-or 0 between voxel centres (trilinear weights ``w_v``) and between the ``k`` nearest orientation
-bins (weights ``w_o = max(0, 1 - theta_o / kappa)``, normalised, ``theta_o`` the geodesic angle
-to bin ``o``)::
+or 0 between voxel centres (trilinear weights ``w_v``) and between the orientation bins near the
+query (the 16 bins nearest to its nearest bin, weights ``w_o = max(0, 1 - theta_o / kappa)``,
+normalised, ``theta_o`` the geodesic angle to bin ``o``, ``kappa`` twice the set's largest
+nearest-neighbour angle)::
 
     reachability(T) = sum_v sum_o w_v w_o s[v, o]        in [0, 1]
 
@@ -38,6 +39,8 @@ logger = logging.getLogger(__name__)
 
 ORIENTATION_NEIGHBOURS = 4
 """Orientation bins blended by a query."""
+NEIGHBOUR_TABLE = 16
+"""Candidates searched for a query's k nearest bins: the nearest bins of its nearest bin."""
 
 
 @dataclass
@@ -85,6 +88,18 @@ class ReachabilityMap:
         return quaternion_to_matrix(self.orientations).reshape(-1, 9).T.contiguous()
 
     @cached_property
+    def _bin_rot_rows(self) -> torch.Tensor:
+        """Bin rotation matrices, flattened. Shape: (O, 9)."""
+        return self._bin_rot_flat.T.contiguous()
+
+    @cached_property
+    def _neighbour_table(self) -> torch.Tensor:
+        """The NEIGHBOUR_TABLE nearest bins of each bin (itself first). Shape: (O, M)."""
+        q = self.orientations.double()
+        m = min(NEIGHBOUR_TABLE, q.shape[0])
+        return (q @ q.T).abs().argsort(dim=1, descending=True)[:, :m].to(self.device)
+
+    @cached_property
     def voxel_index(self) -> torch.Tensor:
         """Reachability index of each voxel, the fraction of reachable orientations. Shape: (V,)."""
         return self.reachable.float().mean(1)
@@ -105,9 +120,32 @@ class ReachabilityMap:
         Shape: (N, 3, 3) -> (N, k) long, (N, k) rad.
         """
         # trace(R_o^T R) = <R_o, R>_F = 1 + 2 cos(theta): one product against all bins
-        scores = rot.reshape(-1, 9).to(self._bin_rot_flat.dtype) @ self._bin_rot_flat
-        score, idx = _top_k_small(scores, k)
+        flat = rot.reshape(-1, 9).to(self._bin_rot_flat.dtype)
+        nearest = (flat @ self._bin_rot_flat).argmax(-1)  # (N,)
+        if k == 1:
+            idx = nearest[:, None]
+        else:
+            # the k nearest bins of a rotation lie among the NEIGHBOUR_TABLE nearest of its nearest bin
+            cand = self._neighbour_table[nearest]  # (N, M)
+            scores = (self._bin_rot_rows[cand] * flat[:, None, :]).sum(-1)
+            _, pick = _top_k_small(scores, k)
+            idx = torch.gather(cand, 1, pick)
+        score = (self._bin_rot_rows[idx] * flat[:, None, :]).sum(-1)
         return idx, torch.acos(((score - 1.0) * 0.5).clamp(-1.0, 1.0))
+
+    def orientation_weights(self, rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Blend weights of orientation bins for rotations: the ``M`` bins nearest to the query's
+        nearest bin, weighted ``max(0, 1 - theta / kappa)`` and normalised (no sort needed).
+
+        Shape: (N, 3, 3) -> (N, M) long, (N, M) summing to 1.
+        """
+        flat = rot.reshape(-1, 9).to(self._bin_rot_flat.dtype)
+        all_scores = flat @ self._bin_rot_flat  # trace(R_o^T R) for every bin, (N, O)
+        cand = self._neighbour_table[all_scores.argmax(-1)]  # (N, M)
+        score = torch.gather(all_scores, 1, cand)
+        theta = torch.acos(((score - 1.0) * 0.5).clamp(-1.0, 1.0))
+        w = (1.0 - theta / self.orientation_kernel_rad).clamp_min(0.0)
+        return cand, w / w.sum(-1, keepdim=True).clamp_min(1e-12)
 
     def reachability(self, poses: torch.Tensor) -> torch.Tensor:
         """Interpolated reachability of end-effector poses given in the body frame.
@@ -116,13 +154,11 @@ class ReachabilityMap:
         """
         poses = poses.to(self.device, self.orientations.dtype)
         vox, w_v = self.grid.trilinear(poses[:, :3, 3])  # (N, 8)
-        ori, ang = self.orientation_bins(poses[:, :3, :3], ORIENTATION_NEIGHBOURS)  # (N, k)
-        w_o = (1.0 - ang / self.orientation_kernel_rad).clamp_min(0.0)
-        w_o = w_o / w_o.sum(-1, keepdim=True).clamp_min(1e-12)
-        num_o = self.orientations.shape[0]
-        flat = vox[:, :, None] * num_o + ori[:, None, :]  # (N, 8, k)
-        vals = self._score_flat[flat].to(w_v.dtype) * (1.0 / 255.0)
-        return (vals * w_v[:, :, None] * w_o[:, None, :]).sum((1, 2))
+        ori, w_o = self.orientation_weights(poses[:, :3, :3])  # (N, M)
+        flat = vox[:, :, None] * self.orientations.shape[0] + ori[:, None, :]  # (N, 8, M)
+        vals = self._score_flat[flat].to(w_v.dtype)
+        per_voxel = (vals @ w_o[:, :, None]).squeeze(-1)  # (N, 8)
+        return (per_voxel * w_v).sum(-1) * (1.0 / 255.0)
 
     def position_index(self, points_m: torch.Tensor) -> torch.Tensor:
         """Trilinearly interpolated voxel reachability index at points (body frame).

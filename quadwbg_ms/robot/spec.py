@@ -59,7 +59,12 @@ class GripperSpec:
     max_opening_m: float = 0.085
     finger_force_n: float = 100.0
     tcp_x_m: float = 0.13
-    """TCP (pad centre, midway between the fingers) along the approach axis, from the coupling."""
+    """TCP (midway between the fingers, near the pad centre) along the approach axis, from the coupling."""
+
+    @property
+    def fingertip_beyond_tcp_m(self) -> float:
+        """How far the fingertips reach past the TCP along the approach axis."""
+        return self.finger_x_m + self.finger_size_m[0] / 2 - self.tcp_x_m
 
 
 @dataclass(frozen=True)
