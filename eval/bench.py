@@ -12,6 +12,7 @@ SUITES = {
     "env": "quadwbg_ms.eval.bench_env",
     "perception": "quadwbg_ms.eval.bench_perception",
     "reach": "quadwbg_ms.eval.bench_reach",
+    "loco": "quadwbg_ms.eval.bench_loco",
 }
 
 

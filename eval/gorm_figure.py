@@ -49,10 +49,11 @@ def run(out_dir: Path, table_height_m: float = 0.75, num_candidates: int = 96, s
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rm = load_or_build(RMConfig(), progress=False)
-    # a grasp near the table's front edge, approach tilted 0.3 rad from straight down, facing -x
-    rot = rot_z(torch.tensor([math.pi])) @ rot_y(torch.tensor([math.pi / 2 - 0.3]))
-    target = make_pose(rot, torch.tensor([[0.0, 0.0, table_height_m + 0.05]]))
-    table = SupportBoxes.table(torch.tensor([[0.25, 0.0]]), (0.6, 0.8), torch.tensor([table_height_m]))
+    # a grasp 10 cm behind the table's front edge (x = 0), approach tilted 0.5 rad from straight
+    # down towards +x (away from a robot coming from -x)
+    rot = rot_z(torch.tensor([0.0])) @ rot_y(torch.tensor([math.pi / 2 - 0.5]))
+    target = make_pose(rot, torch.tensor([[0.1, 0.0, table_height_m + 0.05]]))
+    table = SupportBoxes.table(torch.tensor([[0.3, 0.0]]), (0.6, 0.8), torch.tensor([table_height_m]))
     gorm = GORM.build(target, rm, table, GORMConfig(num_candidates=num_candidates),
                       generator=torch.Generator().manual_seed(seed))
     current = make_pose(rot_z(torch.tensor([0.4])), torch.tensor([[-1.6, -0.9, spec.NOMINAL_BASE_HEIGHT_M]]))

@@ -20,6 +20,28 @@ def _workspace(cfg: WorkspaceEval) -> None:
     run(cfg.out)
 
 
+@dataclass
+class LocoEval:
+    """5D command tracking of the low-level controllers (tracking error, falls, torque)."""
+
+    out: Path = Path("out/eval")
+    """Output folder; writes loco.json, loco_traces.png, loco_traces.npz."""
+    episodes: int = 20
+    """Randomised 20 s episodes (commands resampled every 5 s)."""
+    seed: int = 0
+    """First seed; episode k uses seed + k."""
+    randomize_dynamics: bool = False
+    """Apply the paper's Table I randomisation (friction, payloads, CoM, motor strength, latency)."""
+
+
+def _loco(cfg: LocoEval) -> None:
+    from quadwbg_ms.eval.loco import run
+
+    if cfg.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
+    run(cfg.out, cfg.episodes, seed=cfg.seed, randomize_dynamics=cfg.randomize_dynamics)
+
+
 def _grasp(cfg) -> None:
     from quadwbg_ms.eval.grasp import run
 
@@ -35,4 +57,5 @@ def _grasp_config():
 EVALUATIONS = {
     "workspace": (WorkspaceEval, _workspace),
     "grasp": (_grasp_config(), _grasp),
+    "loco": (LocoEval, _loco),
 }

@@ -182,7 +182,7 @@ class AntipodalGraspDetector:
         R, t, width, score = (x[keep][order] for x in (R, t, width, score))
         if len(t) == 0:
             return GraspGroup()
-        free = self._collision_free(obj, scene, R, t, width)
+        free = self._collision_free(np.concatenate([obj, _mirror_unseen_back(obj, vp)]), scene, R, t, width)
         n = int(free.sum())
         if n == 0:
             logger.debug("all %d grasp candidates collide", len(t))
@@ -262,3 +262,21 @@ class AntipodalGraspDetector:
             hit, inner = g.collision_and_inner(_gripper_coords(scene, R, t), width, depth)
             free &= ~hit.any(axis=1) & (inner.sum(axis=1) <= c.max_scene_points_inside)
         return free
+
+
+def _mirror_unseen_back(obj: np.ndarray, viewpoint: np.ndarray, depth_quantile: float = 0.95) -> np.ndarray:
+    """Stand-in points for the target's unseen back, for the finger collision check.
+
+    A single view sees only the front of the target. Its visible points are mirrored about
+    the plane, normal to the viewing direction, through the deepest visible points (the
+    ``depth_quantile`` of their depth): exact for a cylinder or sphere seen from the side
+    (the silhouette lies on the mirror plane), conservative (thicker) for boxes.
+
+    Shape: (N, 3) -> (N, 3)
+    """
+    centroid = obj.mean(axis=0)
+    view = centroid - viewpoint
+    view /= max(float(np.linalg.norm(view)), 1e-9)
+    depth = (obj - viewpoint) @ view
+    plane = float(np.quantile(depth, depth_quantile))
+    return obj + 2.0 * (plane - depth)[:, None] * view[None]

@@ -51,9 +51,10 @@ class GORMConfig:
     """Candidates ``K`` kept per env (fixed size, padded by repetition)."""
     num_proposals: int = 4096
     """Proposals ``S`` drawn per env while building."""
-    reachability_threshold: float = 0.75
-    """Minimum interpolated RM reachability of the target from a candidate (measured with the
-    default RM: 0.6 -> 90 %, 0.7 -> 98 %, 0.8 -> 99 % of candidates solved by IK)."""
+    reachability_threshold: float = 0.65
+    """Minimum interpolated RM reachability of the target from a candidate. Measured with the
+    default RM (candidates whose relative pose pinocchio IK solves, collision-free / targets
+    with no feasible base pose): 0.60 -> 96 % / 11 %, 0.65 -> 99 % / 16 %, 0.75 -> 100 % / 26 %."""
     height_range_m: tuple[float, float] = spec.BODY_HEIGHT_RANGE_M
     """Trunk height range of the 5D controller (m above the floor)."""
     pitch_range_rad: tuple[float, float] = spec.BODY_PITCH_RANGE_RAD

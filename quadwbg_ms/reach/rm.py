@@ -37,8 +37,6 @@ from quadwbg_ms.reach.so3 import quaternion_to_matrix
 
 logger = logging.getLogger(__name__)
 
-ORIENTATION_NEIGHBOURS = 4
-"""Orientation bins blended by a query."""
 NEIGHBOUR_TABLE = 16
 """Candidates searched for a query's k nearest bins: the nearest bins of its nearest bin."""
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from quadwbg_ms.control.base5d_fitted import FITTED_LAG_TAU_S
 from quadwbg_ms.robot import spec
 
 
@@ -20,7 +21,7 @@ def test_base5d_tracks_velocity_height_and_pitch(make_env):
         env.step(torch.as_tensor(command)[None])
     moved = (u.base_pose.p[0] - start).numpy()
     heading = np.array([np.cos(yaw), np.sin(yaw)])
-    assert float(moved[:2] @ heading) == pytest.approx(0.5 * 2 - 0.5 * 0.15, abs=0.05)  # lag tau = 0.15 s
+    assert float(moved[:2] @ heading) == pytest.approx(0.5 * 2 - 0.5 * FITTED_LAG_TAU_S, abs=0.05)  # first-order lag
     assert abs(float(moved[:2] @ np.array([-heading[1], heading[0]]))) < 0.01
     assert float(u.base_pose.p[0, 2]) == pytest.approx(0.45, abs=0.01)
     qpos = u.agent.robot.get_qpos()[0]

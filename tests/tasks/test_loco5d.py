@@ -56,7 +56,7 @@ def test_commands_resample_and_arm_moves(env):
     env.reset(seed=2)
     first = u.command.clone()
     arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
-    for _ in range(12):
+    for _ in range(25):  # moves of 5-10 steps: by now between two random targets, past the stow pose
         target = u.arm_target()[0].clone()  # what this step sends to the arm
         env.step(_stand_action(u))
     assert not torch.allclose(first, u.command)
