@@ -47,7 +47,7 @@ def _targets(n: int, gen: torch.Generator) -> tuple[torch.Tensor, SupportBoxes]:
 
 
 def run(out_dir: Path, rebuild: bool = True, num_envs: int = 4096, gorm_build_envs: int = 256,
-        threads: int | None = None) -> dict:
+        threads: int | None = 1) -> dict:
     """Measures and writes ``out_dir/reach.json``.
 
     Args:
@@ -55,12 +55,20 @@ def run(out_dir: Path, rebuild: bool = True, num_envs: int = 4096, gorm_build_en
         rebuild: time a fresh RM build in a temporary cache (else only the cached load).
         num_envs: batch of the query and reward timings.
         gorm_build_envs: envs whose GORM build is timed (reported per env too).
-        threads: torch threads for the query/reward timings (default: torch's setting).
+        threads: torch threads for the query/reward timings (1: on the shared 2-core machine a
+            second intra-op thread mostly spin-waits; None keeps torch's setting).
     """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    previous_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)
+    try:
+        return _run(Path(out_dir), rebuild, num_envs, gorm_build_envs)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _run(out_dir: Path, rebuild: bool, num_envs: int, gorm_build_envs: int) -> dict:
+    out_dir.mkdir(parents=True, exist_ok=True)
     config = RMConfig()
     figures: dict = {}
     if rebuild:

@@ -67,9 +67,9 @@ class GraspDetectorConfig:
     occluded_side_prior: float = 0.4
     """Quality given to a contact whose surface faces the camera (its true contact face is
     unseen from a single view, e.g. the top edge of a box)."""
-    approach_weight: float = 0.5
+    approach_weight: float = 0.2
     """Share of the score that rewards approaching along the camera ray."""
-    centre_weight: float = 0.4
+    centre_weight: float = 0.7
     """Share of the score that rewards grasp centres near the target's centroid (measured across
     the approach axis): grasps through the middle hold with less torque and do not pinch corners."""
     centre_sigma_m: float = 0.03

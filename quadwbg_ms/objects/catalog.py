@@ -72,8 +72,8 @@ OBJECT_SPECS: tuple[ObjectSpec, ...] = (
     # Square box: tea boxes, gelatin and pudding boxes, 60-80 mm.
     _spec("gelatin_box", "Square Box", lambda: shapes.box((0.085, 0.073, 0.028)), 500, (0.8, 0.2, 0.3, 1),
           "YCB gelatin box"),
-    _spec("pudding_box", "Square Box", lambda: shapes.box((0.11, 0.089, 0.035)), 450, (0.6, 0.4, 0.2, 1),
-          "YCB pudding box"),
+    _spec("pudding_box", "Square Box", lambda: shapes.box((0.10, 0.075, 0.035)), 450, (0.6, 0.4, 0.2, 1),
+          "YCB pudding box (7.5 cm deep so it fits the 85 mm gripper)"),
     _spec("tea_box_square", "Square Box", lambda: shapes.box((0.07, 0.07, 0.07), 0.004), 300,
           (0.1, 0.4, 0.2, 1), "square tea box"),
     _spec("cube_box", "Square Box", lambda: shapes.box((0.06, 0.06, 0.06)), 400, (0.9, 0.6, 0.1, 1),

@@ -47,8 +47,9 @@ logger = logging.getLogger(__name__)
 class GORMConfig:
     """Settings of the GORM candidate set and reward."""
 
-    num_candidates: int = 128
-    """Candidates ``K`` kept per env (fixed size, padded by repetition)."""
+    num_candidates: int = 64
+    """Candidates ``K`` kept per env (fixed size, padded by repetition). The reward's cost is
+    linear in ``K``: 4096 envs x 64 take ~5 ms on one (shared) CPU core."""
     num_proposals: int = 4096
     """Proposals ``S`` drawn per env while building."""
     reachability_threshold: float = 0.65
@@ -90,9 +91,10 @@ class GORM:
         self._cache_tables()
 
     def _cache_tables(self) -> None:
-        """Per-step tables: flattened candidate rotations (E, K, 9) and squared norms (E, K)."""
-        self._rot_flat = quaternion_to_matrix(self.quaternion).flatten(-2)
-        self._pos_sq = self.position_m.square().sum(-1)
+        """Per-step tables in component-major layout, (E, 3, K) and (E, 4, K), so the distance is a
+        few elementwise passes over contiguous (E, K) slices (CPU batched 3-vector products are slow)."""
+        self._pos_soa = self.position_m.transpose(1, 2).contiguous()
+        self._quat_soa = self.quaternion.transpose(1, 2).contiguous()
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -128,22 +130,35 @@ class GORM:
         self._cache_tables()
 
     # ------------------------------------------------------------------ per-step queries
+    def _raw_distances(self, base_pose_world: torch.Tensor) -> torch.Tensor:
+        """``d_k`` for all candidates, without masking envs that have none. Shape: (E, 4, 4) -> (E, K)."""
+        rel = self._target_inv @ base_pose_world.to(self.target_pose)
+        p = rel[:, :3, 3, None]  # (E, 3, 1)
+        q = matrix_to_quaternion(rel[:, :3, :3])[:, :, None]  # (E, 4, 1)
+        diff = self._pos_soa[:, 0] - p[:, 0]
+        lin_sq = diff * diff
+        for c in (1, 2):  # vector components, not envs
+            diff = self._pos_soa[:, c] - p[:, c]
+            lin_sq.addcmul_(diff, diff)
+        dot = self._quat_soa[:, 0] * q[:, 0]
+        for c in (1, 2, 3):
+            dot.addcmul_(self._quat_soa[:, c], q[:, c].expand_as(dot))
+        return lin_sq.sqrt_().add_(torch.acos(dot.abs_().clamp_(max=1.0)), alpha=2.0)
+
     def distances(self, base_pose_world: torch.Tensor) -> torch.Tensor:
         """``d_k = ||p - p_k|| + angle(R^T R_k)`` to every candidate. Shape: (E, 4, 4) -> (E, K).
 
         Envs without candidates get ``inf``.
         """
-        rel = self._target_inv @ base_pose_world.to(self.target_pose)
-        p = rel[:, :3, 3]
-        # ||p_k - p||^2 = |p_k|^2 + |p|^2 - 2 p_k.p  and  trace(R_k^T R) = 1 + 2 cos(angle), as products
-        lin_sq = self._pos_sq + p.square().sum(-1, keepdim=True) - 2.0 * (self.position_m @ p[:, :, None]).squeeze(-1)
-        trace = (self._rot_flat @ rel[:, :3, :3].reshape(-1, 9, 1)).squeeze(-1)
-        d = lin_sq.clamp_min(0.0).sqrt() + torch.acos(((trace - 1.0) * 0.5).clamp(-1.0, 1.0))
-        return d.masked_fill((self.num_valid == 0)[:, None], float("inf"))
+        return self._raw_distances(base_pose_world).masked_fill_((self.num_valid == 0)[:, None], float("inf"))
 
     def min_distance(self, base_pose_world: torch.Tensor) -> torch.Tensor:
-        """Distance from each current base pose to its nearest candidate. Shape: (E, 4, 4) -> (E,)."""
-        return self.distances(base_pose_world).min(-1).values
+        """Distance from each current base pose to its nearest candidate (``inf`` where there is none).
+
+        Shape: (E, 4, 4) -> (E,).
+        """
+        d = self._raw_distances(base_pose_world).amin(-1)
+        return torch.where(self.num_valid == 0, torch.full_like(d, float("inf")), d)
 
     def reward(self, base_pose_world: torch.Tensor) -> torch.Tensor:
         """``r_GORM = exp(-(min d)^2)``, in (0, 1]; 0 for envs without candidates. Shape: (E, 4, 4) -> (E,)."""

@@ -56,7 +56,10 @@ class VoxelGrid:
     def trilinear(self, points_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The 8 voxels around each point (between voxel centres) and their trilinear weights.
 
-        Voxels outside the grid get weight 0. Weights of a point sum to 1 inside the grid.
+        Per axis, with ``u = (p - origin) / size - 1/2``, ``b = floor(u)``, ``f = u - b``: the
+        voxels ``b`` and ``b + 1`` with weights ``1 - f`` and ``f``; voxels outside the grid get
+        weight 0 (their index is clamped into the grid). The 8 weights are the products over the
+        axes and sum to 1 deep inside the grid.
 
         Shape: (N, 3) -> (N, 8) long, (N, 8) float.
         """
@@ -64,9 +67,14 @@ class VoxelGrid:
         base = torch.floor(u)
         frac = u - base
         base = base.long()
-        offsets = torch.tensor([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)],
-                               device=points_m.device)
-        ijk = base[:, None, :] + offsets  # (N, 8, 3)
-        w = torch.where(offsets.bool(), frac[:, None, :], 1.0 - frac[:, None, :]).prod(-1)
-        idx, inside = self._linear(ijk)
-        return idx, w * inside
+        idx, wts = [], []
+        for axis, n in enumerate(self.shape):  # the 3 axes
+            b = base[:, axis]
+            pair = torch.stack([b, b + 1], dim=-1)  # (N, 2)
+            w = torch.stack([1.0 - frac[:, axis], frac[:, axis]], dim=-1)
+            wts.append(w * ((pair >= 0) & (pair < n)))
+            idx.append(pair.clamp(0, n - 1))
+        ny, nz = self.shape[1], self.shape[2]
+        lin = (idx[0][:, :, None, None] * ny + idx[1][:, None, :, None]) * nz + idx[2][:, None, None, :]
+        w = wts[0][:, :, None, None] * wts[1][:, None, :, None] * wts[2][:, None, None, :]
+        return lin.reshape(-1, 8), w.reshape(-1, 8)

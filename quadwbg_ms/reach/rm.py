@@ -139,7 +139,7 @@ class ReachabilityMap:
         """
         flat = rot.reshape(-1, 9).to(self._bin_rot_flat.dtype)
         all_scores = flat @ self._bin_rot_flat  # trace(R_o^T R) for every bin, (N, O)
-        cand = self._neighbour_table[all_scores.argmax(-1)]  # (N, M)
+        cand = self._neighbour_table[_argmax_rows(all_scores)]  # (N, M)
         score = torch.gather(all_scores, 1, cand)
         theta = torch.acos(((score - 1.0) * 0.5).clamp(-1.0, 1.0))
         w = (1.0 - theta / self.orientation_kernel_rad).clamp_min(0.0)
@@ -153,10 +153,10 @@ class ReachabilityMap:
         poses = poses.to(self.device, self.orientations.dtype)
         vox, w_v = self.grid.trilinear(poses[:, :3, 3])  # (N, 8)
         ori, w_o = self.orientation_weights(poses[:, :3, :3])  # (N, M)
-        flat = vox[:, :, None] * self.orientations.shape[0] + ori[:, None, :]  # (N, 8, M)
-        vals = self._score_flat[flat].to(w_v.dtype)
-        per_voxel = (vals @ w_o[:, :, None]).squeeze(-1)  # (N, 8)
-        return (per_voxel * w_v).sum(-1) * (1.0 / 255.0)
+        flat = vox.int()[:, :, None] * self.orientations.shape[0] + ori.int()[:, None, :]  # (N, 8, M)
+        vals = self._score_flat[flat].to(w_v.dtype)  # (N, 8, M)
+        weights = w_v[:, :, None] * w_o[:, None, :]
+        return (vals * weights).sum((1, 2)) * (1.0 / 255.0)
 
     def position_index(self, points_m: torch.Tensor) -> torch.Tensor:
         """Trilinearly interpolated voxel reachability index at points (body frame).
@@ -249,6 +249,21 @@ class ReachabilityMap:
         grid = VoxelGrid(tuple(g["origin_m"]), g["voxel_size_m"], tuple(g["shape"]))
         return cls(grid, orientations.to(device), torch.from_numpy(bits).to(device),
                    torch.from_numpy(hit).to(device), header["ee_frame"], header["meta"])
+
+
+def _argmax_rows(scores: torch.Tensor) -> torch.Tensor:
+    """Row-wise argmax of scores in [-1, 3] (traces of rotation products), up to 1e-3.
+
+    The CPU ``argmax`` along rows is ~20x slower than ``amax``; the index is packed into the
+    key ``round(1024 (score + 1)) * O + j`` (exact in float32 for O <= 2048), whose ``amax``
+    gives the bin, ties within 1e-3 broken by the higher index.
+
+    Shape: (N, O) -> (N,) long.
+    """
+    num = scores.shape[-1]
+    positions = torch.arange(num, dtype=scores.dtype, device=scores.device)
+    key = torch.round((scores + 1.0) * 1024.0) * num + positions
+    return torch.remainder(key.amax(-1), num).long()
 
 
 def _top_k_small(scores: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
