@@ -143,3 +143,22 @@ def test_bad_arguments_raise_value_error(kwargs, match):
 def test_unknown_task_name_raises():
     with pytest.raises(gym.error.Error):
         gym.make("QuadWBG-PickUpp-v1")
+
+
+@pytest.mark.parametrize("env_id", TASK_IDS)
+def test_every_task_resets_and_steps(make_env, env_id):
+    env = make_env(env_id, obs_mode="state")
+    obs, info = env.reset(seed=0)
+    assert obs.shape[0] == env.unwrapped.num_envs
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert torch.isfinite(obs).all() and reward.shape == (env.unwrapped.num_envs,)
+
+
+@pytest.mark.gpu_sim
+def test_gpu_batched_pickup_renders(make_env):
+    env = make_env(obs_mode="rgb+depth+segmentation", sim_backend="physx_cuda", num_envs=4,
+                   camera_resolution="424x240")
+    obs, _ = env.reset(seed=0)
+    assert obs["sensor_data"]["wrist"]["ir_left"].shape == (4, 240, 424, 1)
+    obs, *_ = env.step(torch.zeros(env.action_space.shape))
+    assert obs["sensor_data"]["wrist"]["rgb"].shape[0] == 4

@@ -1,0 +1,256 @@
+"""Grasp planning in the body frame: IK of pre-grasp / grasp / lift, collision checks, failure reasons.
+
+For each candidate grasp ``G`` (a TCP pose, x = approach, held in the world) and the current body
+pose ``B``, the body-frame waypoints are
+
+* pre-grasp ``P = B^-1 G T_x(-pre_grasp_m)`` (backed off along the approach),
+* approach line: ``approach_waypoints`` poses from ``P`` to ``B^-1 G``,
+* lift line: ``lift_waypoints`` poses from ``B^-1 G`` to ``B^-1 T_z(lift_m) G`` (world up).
+
+``P`` is solved by batched DLS IK (:func:`quadwbg_ms.reach.solve_ik_batch`) from several seeds
+(the current arm, the ready pose, fixed spreads), then each line is followed by IK warm-started
+from the previous waypoint, so the arm's solution branch stays continuous. Every configuration,
+and ``path_samples`` joint-space samples of the move from the current arm to ``P``, is checked
+with the reach module's sphere model: arm vs body boxes and gripper vs upper arm
+(:class:`~quadwbg_ms.reach.BodyCollisionModel`), arm spheres vs the supports and the floor
+(:class:`~quadwbg_ms.reach.SupportBoxes`). mplib 0.1.1 (ManiSkill's pin) segfaults while loading
+this URDF + SRDF, so it is not used; this sphere model is also the one the RM is built with.
+
+The first candidate (in the caller's order, e.g. detector score) that passes is chosen; when none
+does, the reason of the candidate that got furthest is reported (:class:`GraspFailure`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import torch
+
+from quadwbg_ms.reach.chain import ArmChain
+from quadwbg_ms.reach.collision import BodyCollisionModel
+from quadwbg_ms.reach.ik import IKConfig, solve_ik_batch
+from quadwbg_ms.reach.so3 import invert_pose
+from quadwbg_ms.reach.supports import SupportBoxes, spheres_hit_boxes
+from quadwbg_ms.robot import spec
+
+__all__ = ["GraspFailure", "GraspPlan", "GraspPlanner", "PlannerConfig", "with_floor"]
+
+
+class GraspFailure(IntEnum):
+    """Outcome of a grasp attempt (``NONE`` = success / no failure); ``label`` is its report name."""
+
+    NONE = 0
+    NO_GRASP = 1
+    """The perception returned no grasp (or raised)."""
+    UNREACHABLE = 2
+    """No grasp reached the RM switch threshold in the body frame."""
+    IK_FAILURE = 3
+    """No IK solution for the pre-grasp, the approach line or the lift line."""
+    COLLISION = 4
+    """Every IK solution or the path to it hits the body or a support."""
+    MISSED = 5
+    """Closed the gripper but not holding the object."""
+    SLIPPED = 6
+    """Held after closing, lost while lifting or holding."""
+    FALLEN = 7
+    """The robot fell or tipped."""
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Waypoints, IK and collision settings of the grasp planner."""
+
+    pre_grasp_m: float = 0.10
+    """Back-off of the pre-grasp along the approach axis (m)."""
+    lift_m: float = 0.42
+    """Lift of the grasp pose, world up (m); above the task's 0.35 m success height."""
+    approach_waypoints: int = 6
+    """Poses checked on the approach line (pre-grasp -> grasp)."""
+    lift_waypoints: int = 8
+    """Poses checked on the lift line."""
+    path_samples: int = 8
+    """Joint-space samples checked on the move from the current arm to the pre-grasp."""
+    seeds: tuple[tuple[float, ...], ...] = ((0.0, 1.5, -1.0, 0.1, 0.0, 0.0), (0.0, 2.0, -1.6, -0.4, 0.0, 0.0),
+                                            (0.0, 1.0, -1.8, 0.8, 0.0, 0.0), (0.6, 1.5, -1.2, 0.0, 0.0, 0.0),
+                                            (-0.6, 1.5, -1.2, 0.0, 0.0, 0.0))
+    """Fixed IK seeds of the pre-grasp, besides the current arm."""
+    ik: IKConfig = field(default_factory=lambda: IKConfig(max_iters=80, pos_tol_m=3e-3, rot_tol_rad=3e-2))
+    """IK of the pre-grasp."""
+    line_ik: IKConfig = field(default_factory=lambda: IKConfig(max_iters=25, pos_tol_m=3e-3, rot_tol_rad=3e-2))
+    """IK of each waypoint on the lines, warm-started from the previous one."""
+    max_waypoint_jump_rad: float = 0.5
+    """Largest joint change between consecutive line waypoints (larger = branch switch)."""
+    support_margin_m: float = 0.0
+    """Clearance of the arm spheres from the supports and the floor (m)."""
+
+
+@dataclass
+class GraspPlan:
+    """Result of :meth:`GraspPlanner.plan` (batched over envs)."""
+
+    index: torch.Tensor
+    """Chosen candidate per env, -1 when none. Shape: (N,) long."""
+    failure: torch.Tensor
+    """:class:`GraspFailure` code per env (NONE when a candidate was chosen). Shape: (N,) long."""
+    q_pre: torch.Tensor
+    """Arm joints of the pre-grasp of the chosen candidate. Shape: (N, 6)."""
+    q_grasp: torch.Tensor
+    """Arm joints of the grasp of the chosen candidate. Shape: (N, 6)."""
+    candidate_failure: torch.Tensor
+    """Reason per candidate (NONE = feasible). Shape: (N, K) long."""
+
+
+def with_floor(supports: SupportBoxes | None, num_envs: int, floor_z_m: float = 0.0,
+               dtype: torch.dtype = torch.float64) -> SupportBoxes:
+    """The supports plus the floor as a box 1 m deep below ``floor_z_m`` (centred on the origin)."""
+    big = 50.0
+    floor = SupportBoxes.from_aabb(torch.tensor([[[-big, -big, floor_z_m - 1.0]]], dtype=dtype).repeat(num_envs, 1, 1),
+                                   torch.tensor([[[big, big, floor_z_m]]], dtype=dtype).repeat(num_envs, 1, 1))
+    if supports is None:
+        return floor
+    return SupportBoxes(torch.cat([supports.pose.to(dtype), floor.pose], 1),
+                        torch.cat([supports.half_extents_m.to(dtype), floor.half_extents_m], 1),
+                        torch.cat([supports.valid, floor.valid], 1))
+
+
+def offset_along_approach(pose: torch.Tensor, distance_m: torch.Tensor | float) -> torch.Tensor:
+    """Poses moved by ``distance_m`` along their own x (approach) axis. Shape: (..., 4, 4)."""
+    t = pose[..., :3, 3] + torch.as_tensor(distance_m, dtype=pose.dtype)[..., None] * pose[..., :3, 0]
+    out = pose.expand(*t.shape[:-1], 4, 4).clone()
+    out[..., :3, 3] = t
+    return out
+
+
+def lifted(pose_world: torch.Tensor, height_m: torch.Tensor | float) -> torch.Tensor:
+    """World poses raised by ``height_m`` along world z. Shape: (..., 4, 4)."""
+    z = pose_world[..., 2, 3] + torch.as_tensor(height_m, dtype=pose_world.dtype)
+    out = pose_world.expand(*z.shape, 4, 4).clone()
+    out[..., 2, 3] = z
+    return out
+
+
+class GraspPlanner:
+    """IK + collision feasibility of grasp candidates, batched over envs and candidates.
+
+    Args:
+        chain: arm chain (float64).
+        collision: arm-body sphere model built on ``chain``.
+        config: waypoints and tolerances.
+    """
+
+    def __init__(self, chain: ArmChain, collision: BodyCollisionModel | None = None,
+                 config: PlannerConfig = PlannerConfig()):
+        self.chain = chain
+        self.collision = collision or BodyCollisionModel(chain)
+        self.config = config
+
+    # ------------------------------------------------------------------ checks
+    def in_collision(self, q: torch.Tensor, base_world: torch.Tensor, supports: SupportBoxes) -> torch.Tensor:
+        """Arm vs body / self, and arm vs supports (incl. floor) in the world.
+
+        Args:
+            q: arm joints. Shape: (E, P, 6).
+            base_world: body poses. Shape: (E, 4, 4).
+            supports: boxes per env (E, B), e.g. from :func:`with_floor`.
+
+        Returns:
+            Shape: (E, P) bool.
+        """
+        e, p = q.shape[:2]
+        jp = self.chain.joint_poses(q.reshape(-1, 6).to(self.chain.placements.dtype))
+        body_hit = self.collision.in_collision(jp).view(e, p)
+        centres = self.collision.sphere_centres_body(jp).view(e, p, -1, 3)
+        rot, pos = base_world[:, None, None, :3, :3], base_world[:, None, None, :3, 3]
+        world = (rot @ centres[..., None]).squeeze(-1) + pos
+        sup = SupportBoxes(supports.pose.to(world), supports.half_extents_m.to(world), supports.valid)
+        return body_hit | spheres_hit_boxes(world, self.collision.sphere_radii, sup, self.config.support_margin_m)
+
+    def _follow_line(self, poses: torch.Tensor, q0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """IK along waypoints, warm-started. Shape: (M, W, 4, 4), (M, 6) -> (M, W, 6), (M,) bool."""
+        qs, ok, q = [], torch.ones(q0.shape[0], dtype=torch.bool), q0
+        for w in range(poses.shape[1]):  # loop over the few waypoints of a line
+            res = solve_ik_batch(self.chain, poses[:, w], q, self.config.line_ik)
+            ok &= res.success & ((res.qpos - q).abs().amax(-1) <= self.config.max_waypoint_jump_rad)
+            q = res.qpos
+            qs.append(q)
+        return torch.stack(qs, 1), ok
+
+    # ------------------------------------------------------------------ plan
+    def plan(self, q_now: torch.Tensor, grasps_world: torch.Tensor, base_world: torch.Tensor,
+             supports: SupportBoxes, candidate_valid: torch.Tensor | None = None) -> GraspPlan:
+        """Choose the first feasible candidate per env.
+
+        Args:
+            q_now: current arm joints. Shape: (E, 6).
+            grasps_world: candidate TCP poses in the world, in preference order. Shape: (E, K, 4, 4).
+            base_world: body poses. Shape: (E, 4, 4).
+            supports: supports and floor per env (see :func:`with_floor`).
+            candidate_valid: padding mask of the candidates. Shape: (E, K) bool.
+        """
+        c = self.config
+        dt = self.chain.placements.dtype
+        e, k = grasps_world.shape[:2]
+        q_now, grasps_world, base_world = q_now.to(dt), grasps_world.to(dt), base_world.to(dt)
+        valid = torch.ones(e, k, dtype=torch.bool) if candidate_valid is None else candidate_valid.clone()
+        g_body = invert_pose(base_world)[:, None] @ grasps_world  # (E, K, 4, 4)
+        pre = offset_along_approach(g_body, -c.pre_grasp_m)
+        seeds = torch.cat([q_now[:, None], torch.tensor(c.seeds, dtype=dt)[None].expand(e, -1, -1)], 1)  # (E, S, 6)
+        s = seeds.shape[1]
+        res = solve_ik_batch(self.chain, pre[:, :, None].expand(e, k, s, 4, 4).reshape(-1, 4, 4),
+                             seeds[:, None].expand(e, k, s, 6).reshape(-1, 6), c.ik)
+        q_pre = res.qpos.view(e, k, s, 6)
+        ik_ok = res.success.view(e, k, s)
+        collide = self.in_collision(q_pre.reshape(e, k * s, 6), base_world, supports).view(e, k, s)
+        # approach line and lift line from each seed's pre-grasp solution
+        frac = torch.linspace(0.0, 1.0, c.approach_waypoints, dtype=dt)
+        line = offset_along_approach(g_body[:, :, None], -c.pre_grasp_m * (1.0 - frac))  # (E, K, W, 4, 4)
+        lift_h = torch.linspace(0.0, c.lift_m, c.lift_waypoints + 1, dtype=dt)[1:]
+        lift_world = lifted(grasps_world[:, :, None], lift_h)  # (E, K, L, 4, 4)
+        lift_body = invert_pose(base_world)[:, None, None] @ lift_world
+        flat = lambda x: x[:, :, None].expand(e, k, s, *x.shape[2:]).reshape(-1, *x.shape[2:])  # noqa: E731
+        q_line, line_ok = self._follow_line(flat(line), q_pre.reshape(-1, 6))
+        q_lift, lift_ok = self._follow_line(flat(lift_body), q_line[:, -1])
+        n_line, n_lift = q_line.shape[1], q_lift.shape[1]
+        line_hit = self.in_collision(q_line.view(e, k * s * n_line, 6), base_world, supports).view(e, k, s, n_line)
+        path = q_now[:, None, None, None] + (q_pre - q_now[:, None, None])[..., None, :] * torch.linspace(
+            0, 1, c.path_samples, dtype=dt)[:, None]  # (E, K, S, P, 6)
+        path_hit = self.in_collision(path.reshape(e, -1, 6), base_world, supports).view(e, k, s, -1)
+        ik_all = ik_ok & line_ok.view(e, k, s) & lift_ok.view(e, k, s)
+        free_all = ~collide & ~line_hit.any(-1) & ~path_hit.any(-1)
+        feasible = ik_all & free_all & valid[:, :, None]
+        # best seed per candidate: feasible, then the one closest to the current arm
+        cost = (q_pre - q_now[:, None, None]).abs().sum(-1) + 1e3 * (~feasible)
+        seed = cost.argmin(-1)  # (E, K)
+        cand_ok = feasible.any(-1)
+        reason = torch.full((e, k), int(GraspFailure.NONE), dtype=torch.long)
+        reason[~cand_ok & ik_all.any(-1)] = int(GraspFailure.COLLISION)
+        reason[~cand_ok & ~ik_all.any(-1)] = int(GraspFailure.IK_FAILURE)
+        reason[~valid] = int(GraspFailure.NO_GRASP)
+        has = cand_ok.any(-1)
+        index = torch.where(has, cand_ok.to(torch.long).argmax(-1), torch.full((e,), -1))
+        # no feasible candidate: the furthest any got (collision beats IK failure beats nothing)
+        worst = torch.where((reason == int(GraspFailure.COLLISION)).any(-1), int(GraspFailure.COLLISION),
+                            torch.where((reason == int(GraspFailure.IK_FAILURE)).any(-1),
+                                        int(GraspFailure.IK_FAILURE), int(GraspFailure.NO_GRASP)))
+        failure = torch.where(has, int(GraspFailure.NONE), worst)
+        rows = torch.arange(e)
+        pick = index.clamp_min(0)
+        q_grasp = q_line.view(e, k, s, n_line, 6)[rows, pick, seed[rows, pick], -1]
+        return GraspPlan(index, failure, q_pre[rows, pick, seed[rows, pick]], q_grasp, reason)
+
+    def body_frame_waypoints(self, grasp_world: torch.Tensor, base_world: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Pre-grasp, grasp and lifted poses of grasps in the body frame. Shape: (E, 4, 4) each."""
+        inv = invert_pose(base_world.to(grasp_world))
+        g = inv @ grasp_world
+        return dict(pre=offset_along_approach(g, -self.config.pre_grasp_m), grasp=g,
+                    lift=inv @ lifted(grasp_world, self.config.lift_m))
+
+
+def arm_ready_qpos(num_envs: int, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """The ready arm pose, batched. Shape: (N, 6)."""
+    return torch.as_tensor(spec.ARM_READY_QPOS, dtype=dtype).repeat(num_envs, 1)
