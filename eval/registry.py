@@ -21,6 +21,22 @@ def _workspace(cfg: WorkspaceEval) -> None:
 
 
 @dataclass
+class GormFigure:
+    """Picture of GORM for a target on a table: target gripper, base-pose candidates, the nearest one."""
+
+    out: Path = Path("out/eval")
+    """Output folder; writes gorm.png."""
+    table_height_m: float = 0.75
+    """Height of the support the target grasp lies on."""
+
+
+def _gorm_figure(cfg: GormFigure) -> None:
+    from quadwbg_ms.eval.gorm_figure import run
+
+    print(f"GORM figure: {run(cfg.out, table_height_m=cfg.table_height_m)}")
+
+
+@dataclass
 class LocoEval:
     """5D command tracking of the low-level controllers (tracking error, falls, torque)."""
 
@@ -58,4 +74,5 @@ EVALUATIONS = {
     "workspace": (WorkspaceEval, _workspace),
     "grasp": (_grasp_config(), _grasp),
     "loco": (LocoEval, _loco),
+    "gorm-figure": (GormFigure, _gorm_figure),
 }

@@ -1,6 +1,6 @@
 """The scripted motion that makes the export's viewpoints in ``QuadWBG-PickUp-v1``.
 
-After each reset the robot is moved (teleported, standing) to 1.0-1.5 m in front of the
+After each reset the robot is moved (teleported, standing) to 0.85-1.25 m in front of the
 object, facing it, so the wrist camera can see it; then the arm visits random viewpoints:
 arm configurations sampled around the ready pose and kept when the wrist camera's optical
 axis points within ``max_view_angle_rad`` of the object (forward kinematics with pinocchio,
@@ -37,11 +37,11 @@ class ViewScript:
     """Control steps (50 Hz) simulated before each rendered frame."""
     settle_steps: int = 10
     """Control steps after placing the robot, before the first frame."""
-    robot_distance_m: tuple[float, float] = (1.0, 1.5)
+    robot_distance_m: tuple[float, float] = (0.85, 1.25)
     """Range of the trunk's distance from the object after placement."""
     max_view_angle_rad: float = 0.25
     """Largest angle between the camera's optical axis and the direction to the object."""
-    view_distance_m: tuple[float, float] = (0.3, 1.4)
+    view_distance_m: tuple[float, float] = (0.3, 0.9)
     """Range of camera-to-object distances accepted."""
     candidates: int = 96
     """Arm configurations tried per viewpoint."""

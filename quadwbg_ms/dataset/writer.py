@@ -45,7 +45,7 @@ class ShardWriter:
         self._file.attrs["schema_version"] = SCHEMA_VERSION
         self._file.attrs["num_frames"] = num_frames
         for key, value in (attrs or {}).items():
-            self._file.attrs[key] = value if isinstance(value, (int, float, str)) else json.dumps(value)
+            self.set_attr(key, value)
         for key, (shape, dtype) in self.dtypes.items():
             opts = {}
             if key in IMAGE_KEYS:
@@ -55,6 +55,10 @@ class ShardWriter:
             self._file.create_dataset(key, shape=(num_frames, *shape), dtype=dtype, **opts)
         for key in STRING_KEYS:
             self._file.create_dataset(key, shape=(num_frames,), dtype=h5py.string_dtype())
+
+    def set_attr(self, key: str, value) -> None:
+        """Set a shard attribute (non-scalar values are stored as JSON)."""
+        self._file.attrs[key] = value if isinstance(value, (int, float, str)) else json.dumps(value)
 
     @property
     def frames_written(self) -> int:

@@ -98,7 +98,8 @@ class B1Z1(BaseAgent):
             urdf_path=str(robot_urdf_path("arm")), root_link_name=spec.BODY_LINK, use_target=True)
         gripper = PDJointPosMimicControllerConfig(
             list(spec.GRIPPER_JOINT_NAMES), 0.0, spec.GRIPPER.max_opening_m / 2, GRIPPER_KP, GRIPPER_KD,
-            GRIPPER_FORCE, normalize_action=False)
+            GRIPPER_FORCE, normalize_action=False,
+            mimic={spec.GRIPPER_JOINT_NAMES[1]: {"joint": spec.GRIPPER_JOINT_NAMES[0]}})
         return dict(arm_pd_joint_pos=arm_pd_joint_pos, arm_pd_ee_delta_pose=arm_pd_ee_delta_pose,
                     gripper=gripper)
 

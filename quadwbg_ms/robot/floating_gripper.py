@@ -63,7 +63,8 @@ class FloatingGripper(BaseAgent):
             force_limit=[500.0] * 3 + [100.0] * 3, normalize_action=False)
         fingers = PDJointPosMimicControllerConfig(
             list(spec.GRIPPER_JOINT_NAMES), 0.0, spec.GRIPPER.max_opening_m / 2, 2000.0, 100.0,
-            spec.GRIPPER.finger_force_n, normalize_action=False)
+            spec.GRIPPER.finger_force_n, normalize_action=False,
+            mimic={spec.GRIPPER_JOINT_NAMES[1]: {"joint": spec.GRIPPER_JOINT_NAMES[0]}})
         return dict(pd_joint_pos=dict(pose=pose, gripper=fingers))
 
     def is_grasping(self, obj, min_force_n: float = 0.5) -> torch.Tensor:

@@ -69,6 +69,8 @@ class PlannerConfig:
     """Back-off of the pre-grasp along the approach axis (m)."""
     lift_m: float = 0.42
     """Lift of the grasp pose, world up (m); above the task's 0.35 m success height."""
+    min_lift_m: float = 0.37
+    """The lift line must be solvable at least this high (m); the executor lifts as far as IK allows."""
     approach_waypoints: int = 6
     """Poses checked on the approach line (pre-grasp -> grasp)."""
     lift_waypoints: int = 8
@@ -171,14 +173,18 @@ class GraspPlanner:
         return body_hit | spheres_hit_boxes(world, self.collision.sphere_radii, sup, self.config.support_margin_m)
 
     def _follow_line(self, poses: torch.Tensor, q0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """IK along waypoints, warm-started. Shape: (M, W, 4, 4), (M, 6) -> (M, W, 6), (M,) bool."""
-        qs, ok, q = [], torch.ones(q0.shape[0], dtype=torch.bool), q0
+        """IK along waypoints, warm-started.
+
+        Shape: (M, W, 4, 4), (M, 6) -> (M, W, 6), (M, W) bool (all waypoints up to this one solved).
+        """
+        qs, oks, ok, q = [], [], torch.ones(q0.shape[0], dtype=torch.bool), q0
         for w in range(poses.shape[1]):  # loop over the few waypoints of a line
             res = solve_ik_batch(self.chain, poses[:, w], q, self.config.line_ik)
             ok &= res.success & ((res.qpos - q).abs().amax(-1) <= self.config.max_waypoint_jump_rad)
             q = res.qpos
             qs.append(q)
-        return torch.stack(qs, 1), ok
+            oks.append(ok.clone())
+        return torch.stack(qs, 1), torch.stack(oks, 1)
 
     # ------------------------------------------------------------------ plan
     def plan(self, q_now: torch.Tensor, grasps_world: torch.Tensor, base_world: torch.Tensor,
@@ -206,30 +212,38 @@ class GraspPlanner:
         q_pre = res.qpos.view(e, k, s, 6)
         ik_ok = res.success.view(e, k, s)
         collide = self.in_collision(q_pre.reshape(e, k * s, 6), base_world, supports).view(e, k, s)
-        # approach line and lift line from each seed's pre-grasp solution
+        # approach and lift lines, only from the pre-grasp solutions that passed so far
         frac = torch.linspace(0.0, 1.0, c.approach_waypoints, dtype=dt)
         line = offset_along_approach(g_body[:, :, None], -c.pre_grasp_m * (1.0 - frac))  # (E, K, W, 4, 4)
         lift_h = torch.linspace(0.0, c.lift_m, c.lift_waypoints + 1, dtype=dt)[1:]
-        lift_world = lifted(grasps_world[:, :, None], lift_h)  # (E, K, L, 4, 4)
-        lift_body = invert_pose(base_world)[:, None, None] @ lift_world
-        flat = lambda x: x[:, :, None].expand(e, k, s, *x.shape[2:]).reshape(-1, *x.shape[2:])  # noqa: E731
-        q_line, line_ok = self._follow_line(flat(line), q_pre.reshape(-1, 6))
-        q_lift, lift_ok = self._follow_line(flat(lift_body), q_line[:, -1])
-        n_line, n_lift = q_line.shape[1], q_lift.shape[1]
-        line_hit = self.in_collision(q_line.view(e, k * s * n_line, 6), base_world, supports).view(e, k, s, n_line)
-        path = q_now[:, None, None, None] + (q_pre - q_now[:, None, None])[..., None, :] * torch.linspace(
-            0, 1, c.path_samples, dtype=dt)[:, None]  # (E, K, S, P, 6)
-        path_hit = self.in_collision(path.reshape(e, -1, 6), base_world, supports).view(e, k, s, -1)
-        ik_all = ik_ok & line_ok.view(e, k, s) & lift_ok.view(e, k, s)
-        free_all = ~collide & ~line_hit.any(-1) & ~path_hit.any(-1)
-        feasible = ik_all & free_all & valid[:, :, None]
+        lift_body = invert_pose(base_world)[:, None, None] @ lifted(grasps_world[:, :, None], lift_h)
+        line_ok = torch.zeros(e, k, s, dtype=torch.bool)
+        line_free = torch.zeros(e, k, s, dtype=torch.bool)
+        q_grasp_all = q_pre.clone()
+        ei, ki, si = (ik_ok & ~collide & valid[:, :, None]).nonzero(as_tuple=True)
+        if ei.numel():
+            q_line, ok_a = self._follow_line(line[ei, ki], q_pre[ei, ki, si])
+            _, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1])
+            need = int(torch.searchsorted(lift_h, torch.tensor(c.min_lift_m, dtype=dt)).clamp(max=len(lift_h) - 1))
+            ok_a, ok_l = ok_a[:, -1], ok_l[:, need]
+            hit = self.in_collision(q_line, base_world[ei], _rows(supports, ei)).any(-1)
+            path = q_now[ei, None] + (q_pre[ei, ki, si] - q_now[ei])[:, None] * torch.linspace(
+                0, 1, c.path_samples, dtype=dt)[:, None]  # (M, P, 6)
+            hit |= self.in_collision(path, base_world[ei], _rows(supports, ei)).any(-1)
+            line_ok[ei, ki, si] = ok_a & ok_l
+            line_free[ei, ki, si] = ~hit
+            q_grasp_all[ei, ki, si] = q_line[:, -1]
+        feasible = ik_ok & ~collide & line_ok & line_free & valid[:, :, None]
+        # solved but blocked: the pre-grasp collides, or the lines are solved and their path collides
+        blocked = ik_ok & (collide | (line_ok & ~line_free))
         # best seed per candidate: feasible, then the one closest to the current arm
         cost = (q_pre - q_now[:, None, None]).abs().sum(-1) + 1e3 * (~feasible)
         seed = cost.argmin(-1)  # (E, K)
         cand_ok = feasible.any(-1)
         reason = torch.full((e, k), int(GraspFailure.NONE), dtype=torch.long)
-        reason[~cand_ok & ik_all.any(-1)] = int(GraspFailure.COLLISION)
-        reason[~cand_ok & ~ik_all.any(-1)] = int(GraspFailure.IK_FAILURE)
+        # IK solvable somewhere but every solution / path collides -> collision; otherwise IK failure
+        reason[~cand_ok & blocked.any(-1)] = int(GraspFailure.COLLISION)
+        reason[~cand_ok & (reason == int(GraspFailure.NONE))] = int(GraspFailure.IK_FAILURE)
         reason[~valid] = int(GraspFailure.NO_GRASP)
         has = cand_ok.any(-1)
         index = torch.where(has, cand_ok.to(torch.long).argmax(-1), torch.full((e,), -1))
@@ -240,7 +254,7 @@ class GraspPlanner:
         failure = torch.where(has, int(GraspFailure.NONE), worst)
         rows = torch.arange(e)
         pick = index.clamp_min(0)
-        q_grasp = q_line.view(e, k, s, n_line, 6)[rows, pick, seed[rows, pick], -1]
+        q_grasp = q_grasp_all[rows, pick, seed[rows, pick]]
         return GraspPlan(index, failure, q_pre[rows, pick, seed[rows, pick]], q_grasp, reason)
 
     def body_frame_waypoints(self, grasp_world: torch.Tensor, base_world: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -249,6 +263,11 @@ class GraspPlanner:
         g = inv @ grasp_world
         return dict(pre=offset_along_approach(g, -self.config.pre_grasp_m), grasp=g,
                     lift=inv @ lifted(grasp_world, self.config.lift_m))
+
+
+def _rows(boxes: SupportBoxes, idx: torch.Tensor) -> SupportBoxes:
+    """The boxes of the envs ``idx`` (rows may repeat)."""
+    return SupportBoxes(boxes.pose[idx], boxes.half_extents_m[idx], boxes.valid[idx])
 
 
 def arm_ready_qpos(num_envs: int, dtype: torch.dtype = torch.float64) -> torch.Tensor:

@@ -1,0 +1,233 @@
+"""Grasping phase (paper §III-C): pre-grasp -> grasp -> close -> lift with online trajectories.
+
+The grasp pose is held in the world (from the last detection before the switch); every control
+step it is re-expressed in the body frame with the current body pose, so the trajectory adapts
+to the body's small motions while it stands. Stages per env:
+
+``APPROACH``  joint-space interpolation towards the pre-grasp IK solution (re-solved each step,
+              warm-started), joint steps capped at ``max_joint_speed_rad_s``;
+``DESCEND``   the TCP target slides along the approach axis from the pre-grasp to the grasp at
+              ``descend_speed_m_s`` (IK each step);
+``CLOSE``     gripper closed for ``close_steps``, holding the grasp pose; then ``held_after_close``
+              is recorded (both pads in contact);
+``LIFT``      the target rises world-up at ``lift_speed_m_s`` up to ``lift_m``, as far as IK solves;
+``HOLD``      stays at the lifted pose (``done`` after ``hold_steps``).
+
+Every commanded configuration is checked against the body and the supports; a hit stops the
+env with :attr:`GraspFailure.COLLISION`. Batched over envs in torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import torch
+
+from quadwbg_ms.control.manipulation.planning import (
+    GraspFailure,
+    GraspPlanner,
+    lifted,
+    offset_along_approach,
+)
+from quadwbg_ms.reach.ik import IKConfig, solve_ik_batch
+from quadwbg_ms.reach.so3 import invert_pose
+from quadwbg_ms.reach.supports import SupportBoxes
+from quadwbg_ms.robot import spec
+
+__all__ = ["ExecutorConfig", "GraspExecutor", "Stage"]
+
+
+class Stage(IntEnum):
+    """Stage of the grasping phase."""
+
+    IDLE = 0
+    APPROACH = 1
+    DESCEND = 2
+    CLOSE = 3
+    LIFT = 4
+    HOLD = 5
+    DONE = 6
+    FAILED = 7
+
+
+@dataclass(frozen=True)
+class ExecutorConfig:
+    """Speeds and durations of the grasp execution."""
+
+    control_dt_s: float = 0.02
+    """Control period (s)."""
+    max_joint_speed_rad_s: float = 1.2
+    """Joint speed cap of the approach (rad/s)."""
+    approach_tolerance_rad: float = 0.02
+    """The approach ends when commanded and measured joints are this close to the pre-grasp (rad)."""
+    max_approach_steps: int = 200
+    """Approach steps before moving on regardless of the measured joints."""
+    descend_speed_m_s: float = 0.08
+    """TCP speed along the approach axis (m/s)."""
+    settle_steps: int = 10
+    """Steps held at the grasp pose before closing."""
+    close_steps: int = 25
+    """Steps with the gripper closing before the lift."""
+    lift_speed_m_s: float = 0.15
+    """Lift speed (m/s)."""
+    hold_steps: int = 40
+    """Steps held at the top."""
+    open_m: float = spec.GRIPPER.max_opening_m / 2
+    """Finger target while open (half opening, m)."""
+    ik: IKConfig = field(default_factory=lambda: IKConfig(max_iters=8, pos_tol_m=2e-3, rot_tol_rad=2e-2))
+    """Per-step IK, warm-started from the previous step's solution."""
+
+
+class GraspExecutor:
+    """Runs the grasping phase for a batch of envs.
+
+    Args:
+        planner: the planner (its chain, collision model and waypoint settings are shared).
+        num_envs: batch size.
+        config: speeds and durations.
+    """
+
+    def __init__(self, planner: GraspPlanner, num_envs: int, config: ExecutorConfig = ExecutorConfig()):
+        self.planner = planner
+        self.config = config
+        dt = planner.chain.placements.dtype
+        n = num_envs
+        self.stage = torch.full((n,), int(Stage.IDLE), dtype=torch.long)
+        self.failure = torch.full((n,), int(GraspFailure.NONE), dtype=torch.long)
+        self.grasp_world = torch.eye(4, dtype=dt).repeat(n, 1, 1)
+        self.q_cmd = torch.zeros(n, 6, dtype=dt)
+        self.q_goal = torch.zeros(n, 6, dtype=dt)
+        self.progress = torch.zeros(n, dtype=dt)
+        """Stage progress: steps (approach, close, hold) or metres (descend, lift)."""
+        self.steps_in_stage = torch.zeros(n, dtype=torch.long)
+        self.held_after_close = torch.zeros(n, dtype=torch.bool)
+        self.supports: SupportBoxes | None = None
+
+    @property
+    def active(self) -> torch.Tensor:
+        """Envs executing (not idle, done or failed). Shape: (N,) bool."""
+        return (self.stage >= int(Stage.APPROACH)) & (self.stage <= int(Stage.HOLD))
+
+    def start(self, mask: torch.Tensor, grasp_world: torch.Tensor, q_now: torch.Tensor, q_pre: torch.Tensor,
+              supports: SupportBoxes) -> None:
+        """Begin executing planned grasps for the envs in ``mask``.
+
+        Args:
+            mask: envs to start. Shape: (N,) bool.
+            grasp_world: chosen TCP poses in the world. Shape: (N, 4, 4).
+            q_now: current arm joint targets. Shape: (N, 6).
+            q_pre: planned pre-grasp joints (warm start). Shape: (N, 6).
+            supports: supports and floor per env (all N envs).
+        """
+        dt = self.q_cmd.dtype
+        self.grasp_world[mask] = grasp_world[mask].to(dt)
+        self.q_cmd[mask] = q_now[mask].to(dt)
+        self.q_goal[mask] = q_pre[mask].to(dt)
+        self._enter(mask, Stage.APPROACH)
+        self.failure[mask] = int(GraspFailure.NONE)
+        self.held_after_close[mask] = False
+        self.supports = supports
+
+    def fail(self, mask: torch.Tensor, reason: GraspFailure) -> None:
+        """Mark envs as failed with a reason (e.g. from planning)."""
+        self.stage[mask] = int(Stage.FAILED)
+        self.failure[mask] = int(reason)
+
+    def _enter(self, mask: torch.Tensor, stage: Stage) -> None:
+        self.stage[mask] = int(stage)
+        self.progress[mask] = 0.0
+        self.steps_in_stage[mask] = 0
+
+    def _targets(self, base_world: torch.Tensor) -> torch.Tensor:
+        """Body-frame TCP target of each env's stage. Shape: (N, 4, 4) -> (N, 4, 4)."""
+        pc = self.planner.config
+        inv = invert_pose(base_world)
+        g = inv @ self.grasp_world
+        st = self.stage
+        back = torch.where(st == int(Stage.APPROACH), torch.full_like(self.progress, pc.pre_grasp_m),
+                           torch.where(st == int(Stage.DESCEND), (pc.pre_grasp_m - self.progress).clamp_min(0.0),
+                                       torch.zeros_like(self.progress)))
+        target = offset_along_approach(g, -back)
+        rise = torch.where(st == int(Stage.LIFT), self.progress,
+                           torch.where(st >= int(Stage.HOLD), torch.full_like(self.progress, pc.lift_m),
+                                       torch.zeros_like(self.progress)))
+        up = inv @ lifted(self.grasp_world, rise)
+        raise_mask = st >= int(Stage.LIFT)
+        target[raise_mask] = up[raise_mask]
+        return target
+
+    def step(self, q_measured: torch.Tensor, base_world: torch.Tensor, grasping: torch.Tensor
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One control step.
+
+        Args:
+            q_measured: measured arm joints. Shape: (N, 6).
+            base_world: measured body poses in the world. Shape: (N, 4, 4).
+            grasping: both pads on the object (the agent's contact check). Shape: (N,) bool.
+
+        Returns:
+            Arm joint targets (N, 6) and finger targets (half opening, m) (N,).
+        """
+        c, pc = self.config, self.planner.config
+        dt = self.q_cmd.dtype
+        q_measured, base_world = q_measured.to(dt), base_world.to(dt)
+        act = self.active
+        st = self.stage
+        self.steps_in_stage += act.long()
+        if bool(act.any()):
+            target = self._targets(base_world)
+            res = solve_ik_batch(self.planner.chain, target[act], self.q_goal[act], c.ik)
+            solved = torch.zeros_like(act)
+            solved[act] = res.success
+            goal = self.q_goal.clone()
+            goal[act] = res.qpos
+            # lift as far as IK solves: an unsolved lift step keeps the previous goal and height
+            keep = act & ~solved & (st == int(Stage.LIFT))
+            goal[keep] = self.q_goal[keep]
+            self.q_goal = goal
+            step = (self.q_goal - self.q_cmd).clamp(-c.max_joint_speed_rad_s * c.control_dt_s,
+                                                    c.max_joint_speed_rad_s * c.control_dt_s)
+            approach = act & (st == int(Stage.APPROACH))
+            self.q_cmd[approach] = self.q_cmd[approach] + step[approach]
+            direct = act & (st != int(Stage.APPROACH))
+            self.q_cmd[direct] = self.q_goal[direct]
+            self._advance(q_measured, grasping, solved)
+            hit = act & self.planner.in_collision(self.q_cmd[:, None], base_world, self.supports)[:, 0]
+            self.fail(hit, GraspFailure.COLLISION)
+        fingers = torch.where(self.stage >= int(Stage.CLOSE), 0.0, c.open_m).to(torch.float32)
+        fingers[self.stage == int(Stage.IDLE)] = c.open_m
+        return self.q_cmd.clone(), fingers
+
+    def _advance(self, q_measured: torch.Tensor, grasping: torch.Tensor, solved: torch.Tensor) -> None:
+        c, pc = self.config, self.planner.config
+        st, n = self.stage.clone(), self.steps_in_stage
+        err = (q_measured - self.q_goal).abs().amax(-1)
+        at_pre = (st == int(Stage.APPROACH)) & ((self.q_goal - self.q_cmd).abs().amax(-1) < 1e-6) & \
+            ((err < c.approach_tolerance_rad) | (n >= c.max_approach_steps))
+        self._enter(at_pre, Stage.DESCEND)
+        desc = st == int(Stage.DESCEND)
+        self.progress[desc] += c.descend_speed_m_s * c.control_dt_s
+        self._enter(desc & (self.progress >= pc.pre_grasp_m + c.settle_steps * c.descend_speed_m_s * c.control_dt_s),
+                    Stage.CLOSE)
+        close = st == int(Stage.CLOSE)
+        closed = close & (n >= c.close_steps)
+        self.held_after_close[closed] = grasping[closed]
+        self._enter(closed, Stage.LIFT)
+        lift = (st == int(Stage.LIFT)) & solved
+        self.progress[lift] = (self.progress[lift] + c.lift_speed_m_s * c.control_dt_s).clamp(max=pc.lift_m)
+        top = (st == int(Stage.LIFT)) & ((self.progress >= pc.lift_m) | (n >= int(pc.lift_m / (
+            c.lift_speed_m_s * c.control_dt_s)) * 2))
+        self._enter(top, Stage.HOLD)
+        self.progress[top] = pc.lift_m
+        hold = st == int(Stage.HOLD)
+        self.stage[hold & (n >= c.hold_steps)] = int(Stage.DONE)
+
+    def outcome(self, success: torch.Tensor, grasping: torch.Tensor, fallen: torch.Tensor) -> torch.Tensor:
+        """Failure code per env after execution: NONE on success, else the reason. Shape: (N,) long."""
+        out = self.failure.clone()
+        undecided = out == int(GraspFailure.NONE)
+        out[undecided & ~success & ~self.held_after_close] = int(GraspFailure.MISSED)
+        out[undecided & ~success & self.held_after_close] = int(GraspFailure.SLIPPED)
+        out[undecided & fallen] = int(GraspFailure.FALLEN)
+        return out
