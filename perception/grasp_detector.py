@@ -137,7 +137,8 @@ class AntipodalGraspDetector:
         self.config = config or GraspDetectorConfig()
 
     def detect(self, object_points: np.ndarray, scene_points: np.ndarray | None = None,
-               viewpoint: np.ndarray | None = None, object_id: int = -1) -> GraspGroup:
+               viewpoint: np.ndarray | None = None, object_id: int = -1,
+               down: np.ndarray | None = None) -> GraspGroup:
         """Grasps on the target.
 
         Args:
@@ -145,6 +146,9 @@ class AntipodalGraspDetector:
             scene_points: Non-target points (support, clutter) for collisions. Shape: (S, 3).
             viewpoint: Camera centre in the cloud frame (origin by default). Shape: (3,).
             object_id: Written into the grasps' ``object_id`` column.
+            down: Gravity direction in the cloud frame, when known (the robot knows it): adds
+                top-down approach candidates at every anchor (rims of cups and bowls, box tops).
+                Shape: (3,).
 
         Returns:
             Grasps sorted by score after NMS; empty when none is collision-free and good
@@ -165,7 +169,7 @@ class AntipodalGraspDetector:
             _capped_downsample(crop_ball(np.asarray(scene_points, float), centroid, reach), c.scene_voxel_m,
                                c.max_scene_points)
 
-        R, t = self._candidates(obj, normals, vp)
+        R, t = self._candidates(obj, normals, vp, down)
         R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, t)
         if len(t) == 0:
             return GraspGroup()
@@ -191,7 +195,7 @@ class AntipodalGraspDetector:
                                             np.full(n, c.fingertip_depth_m), R[free], t[free], object_id)
         return grasps.nms(c.nms_translation_m, c.nms_rotation_rad)[: c.max_grasps]
 
-    def _candidates(self, obj: np.ndarray, normals: np.ndarray, vp: np.ndarray
+    def _candidates(self, obj: np.ndarray, normals: np.ndarray, vp: np.ndarray, down: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray]:
         """Candidate rotations (C, 3, 3) and centres (C, 3)."""
         c = self.config
@@ -201,8 +205,12 @@ class AntipodalGraspDetector:
         p, n = obj[idx], normals[idx]
         ray = p - vp
         ray /= np.linalg.norm(ray, axis=1, keepdims=True)
-        approaches = np.concatenate([-n, ray], axis=0)  # (2k, 3)
-        anchors = np.concatenate([p, p], axis=0)
+        approaches, anchors = [-n, ray], [p, p]
+        if down is not None:
+            approaches.append(np.broadcast_to(np.asarray(down, float) / np.linalg.norm(down), p.shape))
+            anchors.append(p)
+        approaches = np.concatenate(approaches, axis=0)  # (2k or 3k, 3)
+        anchors = np.concatenate(anchors, axis=0)
         u, w = _orthonormal_basis(approaches)
         theta = np.arange(c.num_rotations) * np.pi / c.num_rotations
         closing = np.cos(theta)[None, :, None] * u[:, None] + np.sin(theta)[None, :, None] * w[:, None]

@@ -57,6 +57,9 @@ class PerceptionConfig:
     """Run the grasp detector (False: masks and depth only)."""
     object_id: int = 0
     """Written into the grasps' ``object_id`` column."""
+    use_gravity: bool = True
+    """Add top-down grasp candidates along the base frame's -z (``Frame.T_base_from_cam``; the
+    body frame of a standing robot, the world in the grasp evaluation)."""
 
 
 @dataclass
@@ -184,7 +187,8 @@ class Perception:
         if c.detect_grasps:
             obj = masked_cloud(depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
             scene = backproject_depth(depth, frame.K_ir, self._scene_region(mask, obj, frame.K_ir))
-            grasps = self.detector.detect(obj, scene, np.zeros(3), c.object_id)
+            down = frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, -1.0]) if c.use_gravity else None
+            grasps = self.detector.detect(obj, scene, np.zeros(3), c.object_id, down=down)
             if len(grasps) == 0:
                 logger.info("no collision-free grasp on the target in this frame")
         timings["grasps"] = 1e3 * (time.perf_counter() - t0)

@@ -82,14 +82,20 @@ class ShardWriter:
         count = min(len(grasps), self.max_grasps)
         padded[:count] = grasps[:count]
         values = dict(frame, **{"grasps/array": padded, "grasps/count": count})
-        i = self._written
+        arrays = {}
         for key, (shape, dtype) in self.dtypes.items():
             if key not in values:
                 raise ValueError(f"frame lacks {key!r}")
             value = np.asarray(values[key])
             if value.shape != shape:
                 raise ValueError(f"{key}: expected shape {shape}, got {value.shape}")
-            self._file[key][i] = value.astype(dtype, copy=False)
+            arrays[key] = value.astype(dtype, copy=False)
+        missing = [k for k in STRING_KEYS if k not in values]
+        if missing:
+            raise ValueError(f"frame lacks {missing[0]!r}")
+        i = self._written
+        for key, value in arrays.items():
+            self._file[key][i] = value
         for key in STRING_KEYS:
             self._file[key][i] = str(values[key])
         self._written += 1

@@ -30,7 +30,8 @@ LEG_KP, LEG_KD, LEG_FORCE = 600.0, 12.0, 140.0
 Kp 400 sagged to 0.51 m here, so Kp 600 (sag ~2 cm)."""
 ARM_KP, ARM_KD, ARM_FORCE = 1000.0, 60.0, 60.0
 """Arm PD gains: stiff enough that gravity sag stays ~1 cm at full reach (no feed-forward)."""
-GRIPPER_KP, GRIPPER_KD, GRIPPER_FORCE = 2000.0, 100.0, spec.GRIPPER.finger_force_n
+GRIPPER_KP, GRIPPER_KD, GRIPPER_FORCE = (spec.GRIPPER.finger_kp_n_per_m, spec.GRIPPER.finger_kd_n_s_per_m,
+                                         spec.GRIPPER.finger_force_n)
 
 _FOOT_CFG = dict(material="foot", patch_radius=0.03, min_patch_radius=0.03)
 _PAD_CFG = dict(material="pad", patch_radius=0.01, min_patch_radius=0.01)

@@ -62,7 +62,8 @@ class FloatingGripper(BaseAgent):
             list(VIRTUAL_JOINTS), None, None, stiffness=[4000.0] * 3 + [400.0] * 3, damping=[200.0] * 3 + [40.0] * 3,
             force_limit=[500.0] * 3 + [100.0] * 3, normalize_action=False)
         fingers = PDJointPosMimicControllerConfig(
-            list(spec.GRIPPER_JOINT_NAMES), 0.0, spec.GRIPPER.max_opening_m / 2, 2000.0, 100.0,
+            list(spec.GRIPPER_JOINT_NAMES), 0.0, spec.GRIPPER.max_opening_m / 2, spec.GRIPPER.finger_kp_n_per_m,
+            spec.GRIPPER.finger_kd_n_s_per_m,
             spec.GRIPPER.finger_force_n, normalize_action=False,
             mimic={spec.GRIPPER_JOINT_NAMES[1]: {"joint": spec.GRIPPER_JOINT_NAMES[0]}})
         return dict(pd_joint_pos=dict(pose=pose, gripper=fingers))

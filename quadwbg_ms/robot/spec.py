@@ -58,6 +58,11 @@ class GripperSpec:
     finger_mass_kg: float = 0.08
     max_opening_m: float = 0.085
     finger_force_n: float = 100.0
+    """Force limit per finger (the 2F-85 grips with 20-235 N)."""
+    finger_kp_n_per_m: float = 2000.0
+    """Finger PD stiffness: ~30 N on a 3 cm object when commanded closed (5000 made edge pinches
+    on boxes pop out more often: 7/10 slipped vs 4/10)."""
+    finger_kd_n_s_per_m: float = 100.0
     tcp_x_m: float = 0.13
     """TCP (midway between the fingers, near the pad centre) along the approach axis, from the coupling."""
 

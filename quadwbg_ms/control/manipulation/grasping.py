@@ -149,9 +149,7 @@ class GraspExecutor:
                            torch.where(st == int(Stage.DESCEND), (pc.pre_grasp_m - self.progress).clamp_min(0.0),
                                        torch.zeros_like(self.progress)))
         target = offset_along_approach(g, -back)
-        rise = torch.where(st == int(Stage.LIFT), self.progress,
-                           torch.where(st >= int(Stage.HOLD), torch.full_like(self.progress, pc.lift_m),
-                                       torch.zeros_like(self.progress)))
+        rise = torch.where(st >= int(Stage.LIFT), self.progress, torch.zeros_like(self.progress))
         up = inv @ lifted(self.grasp_world, rise)
         raise_mask = st >= int(Stage.LIFT)
         target[raise_mask] = up[raise_mask]
@@ -182,8 +180,8 @@ class GraspExecutor:
             solved[act] = res.success
             goal = self.q_goal.clone()
             goal[act] = res.qpos
-            # lift as far as IK solves: an unsolved lift step keeps the previous goal and height
-            keep = act & ~solved & (st == int(Stage.LIFT))
+            # an unsolved lift/hold step keeps the previous goal (the lift stops where IK stops solving)
+            keep = act & ~solved & (st >= int(Stage.LIFT))
             goal[keep] = self.q_goal[keep]
             self.q_goal = goal
             step = (self.q_goal - self.q_cmd).clamp(-c.max_joint_speed_rad_s * c.control_dt_s,
@@ -218,8 +216,9 @@ class GraspExecutor:
         self.progress[lift] = (self.progress[lift] + c.lift_speed_m_s * c.control_dt_s).clamp(max=pc.lift_m)
         top = (st == int(Stage.LIFT)) & ((self.progress >= pc.lift_m) | (n >= int(pc.lift_m / (
             c.lift_speed_m_s * c.control_dt_s)) * 2))
+        height = self.progress.clone()
         self._enter(top, Stage.HOLD)
-        self.progress[top] = pc.lift_m
+        self.progress[top] = height[top]  # hold where the lift ended
         hold = st == int(Stage.HOLD)
         self.stage[hold & (n >= c.hold_steps)] = int(Stage.DONE)
 

@@ -1,0 +1,372 @@
+"""``quadwbg eval pickup --planner oracle``: whole-body pick-up with an oracle base pose.
+
+Isolates manipulation + perception from the planner. Per trial (``QuadWBG-PickUp-v1``, legged
+mode, ``pd_joint_pos``):
+
+1. reset with the trial's seed (object instance cycles through the category);
+2. **oracle base**: GORM (:class:`quadwbg_ms.reach.GORM`, default TCP RM) is built for an oracle
+   target — a top-down TCP pose at the object's ground-truth centre — with the support box as an
+   obstacle, and the robot is placed at the candidate **nearest** to its reset pose (position,
+   yaw, height, pitch; legs posed in closed form for that height and pitch, held by the leg PD:
+   the body stands, no locomotion controller, no planner policy). The arm starts looking at the
+   object (look-at IK to the ground-truth centre, camera in the tracking sphere) — the stand-in
+   for "the robot sees the target" at the start of the paper's pipeline;
+3. **perception**: first frame annotated with the ground-truth RGB mask (the human annotation);
+   afterwards IR-stereo depth, tracked mask and detected grasps, one detection per high-level step
+   (8 env steps at 50 Hz) while the tracking controller keeps the camera on the target;
+4. **switch**: the top-scored grasp that reaches the RM threshold in the body frame switches to
+   grasping (else the top-1 is scored; ``tracking_high_level_steps`` without a switch = ``unreachable``);
+5. **grasping**: plan (IK + body/support collision) over the detected grasps (reachable ones
+   first), then pre-grasp -> grasp -> close -> lift with per-step re-targeting in the body frame.
+
+Success = the task's own success (lifted > 0.35 m, TCP within 0.1 m, held 25 steps). Failure
+reasons: ``no_grasp``, ``unreachable``, ``ik_failure``, ``collision``, ``missed``, ``slipped``,
+``fallen``. Trials append to ``DIR/pickup_oracle_trials.jsonl``; a rerun with the same ``DIR``
+skips finished ones.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from quadwbg_ms.eval.report import print_table, result_header
+
+logger = logging.getLogger(__name__)
+
+DT = torch.float64
+
+
+class NoBasePoseError(RuntimeError):
+    """GORM found no feasible base pose for the target."""
+
+
+@dataclass
+class PickupOracleConfig:
+    """Settings of the oracle-base pick-up evaluation."""
+
+    camera_resolution: str = "424x240"
+    """Wrist camera resolution."""
+    tracking_high_level_steps: int = 3
+    """Planning steps of tracking before giving up on a switch (each: 8 env steps + one detection)."""
+    settle_steps: int = 25
+    """Env steps standing still after the placement before the first frame."""
+    max_candidates: int = 12
+    """Detected grasps passed to the switch and the planner (best scores first)."""
+    max_grasp_steps: int = 450
+    """Env steps of the grasping phase before the trial ends."""
+
+
+def _pose_from_raw(raw: torch.Tensor) -> torch.Tensor:
+    """ManiSkill raw pose (N, 7: p, wxyz) -> (N, 4, 4)."""
+    from quadwbg_ms.reach.so3 import make_pose, quaternion_to_matrix
+
+    raw = raw.to(DT)
+    return make_pose(quaternion_to_matrix(raw[:, 3:]), raw[:, :3])
+
+
+def _support_boxes(u, height_m: float):
+    from quadwbg_ms.reach.supports import SupportBoxes
+    from quadwbg_ms.tasks.pickup import SUPPORT_FOOTPRINTS_M
+
+    if height_m <= 0:
+        return None
+    depth, width = SUPPORT_FOOTPRINTS_M[height_m]
+    pose = _pose_from_raw(u.supports[height_m].pose.raw_pose.cpu())[:, None]
+    half = torch.tensor([[[depth / 2, width / 2, height_m / 2]]], dtype=DT)
+    return SupportBoxes(pose, half, torch.ones(1, 1, dtype=torch.bool))
+
+
+def _step(u, legs: torch.Tensor, arm: torch.Tensor, fingers: float) -> None:
+    """One env step without rendering observations."""
+    action = torch.cat([legs.float().reshape(-1), arm.float().reshape(-1), torch.tensor([float(fingers)])])
+    u._step_action(action[None])
+    u._elapsed_steps += 1
+
+
+class OracleTrialRunner:
+    """Everything a trial needs, built once per process (RMs, kinematics, perception)."""
+
+    def __init__(self, cfg: PickupOracleConfig):
+        from quadwbg_ms.control.manipulation import (
+            GraspExecutor,
+            GraspPlanner,
+            LookAtTracker,
+            PhaseSwitch,
+            SwitchConfig,
+        )
+        from quadwbg_ms.perception import Perception
+        from quadwbg_ms.reach import ArmChain, RMConfig, load_or_build
+        from quadwbg_ms.robot import spec
+
+        self.cfg = cfg
+        self.rm = load_or_build(RMConfig(), progress=False)
+        self.camera_rm = load_or_build(RMConfig(ee_frame=spec.CAMERA_LINK), progress=False)
+        self.chain = ArmChain.from_kinematics()
+        self.tracker = LookAtTracker.from_rm(self.chain, self.camera_rm)
+        self.planner = GraspPlanner(self.chain)
+        self.perception = Perception()
+        self.switch_config = SwitchConfig()
+        self._executor_cls, self._switch_cls = GraspExecutor, PhaseSwitch
+
+    # ------------------------------------------------------------------ placement
+    def place_at_gorm(self, u, height_m: float, generator: torch.Generator) -> dict:
+        """Put the robot at the GORM candidate nearest to its reset pose; returns settings used."""
+        from mani_skill.utils.structs.pose import Pose
+
+        from quadwbg_ms.reach import GORM
+        from quadwbg_ms.reach.so3 import invert_pose, matrix_to_quaternion
+        from quadwbg_ms.robot import spec
+        from quadwbg_ms.robot.legs import leg_qpos
+
+        centre = u.object_centre().cpu().to(DT)
+        target = torch.eye(4, dtype=DT)[None].clone()
+        target[0, :3, :3] = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+        target[0, :3, 3] = centre[0]
+        base_now = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        gorm = GORM.build(target, self.rm, _support_boxes(u, height_m), generator=generator)
+        if int(gorm.num_valid[0]) == 0:
+            raise NoBasePoseError("GORM found no feasible base pose")
+        _, base = gorm.nearest(base_now.float())
+        base = base.to(DT)
+        rot = base[0, :3, :3]
+        yaw = math.atan2(float(rot[1, 0]), float(rot[0, 0]))
+        pitch = math.asin(max(-1.0, min(1.0, float(-rot[2, 0]))))
+        height = float(base[0, 2, 3])
+        legs = leg_qpos(torch.tensor([height]), torch.tensor([pitch]))[0]
+        q_look = self.tracker.converge(torch.as_tensor(spec.ARM_READY_QPOS, dtype=DT)[None],
+                                       (invert_pose(base) @ torch.cat([centre, torch.ones(1, 1, dtype=DT)], 1)[
+                                           :, :, None])[:, :3, 0], steps=400).qpos
+        qpos = u.agent.robot.get_qpos().clone()
+        qpos[0, u.agent.joint_indices(spec.LEG_JOINT_NAMES)] = legs
+        qpos[0, u.agent.joint_indices(spec.ARM_JOINT_NAMES)] = q_look[0].float()
+        qpos[0, u.agent.joint_indices(spec.GRIPPER_JOINT_NAMES)] = spec.GRIPPER.max_opening_m / 2
+        u.agent.robot.set_pose(Pose.create_from_pq(base[:, :3, 3].float(), matrix_to_quaternion(rot[None]).float()))
+        u.agent.robot.set_qpos(qpos)
+        u.agent.robot.set_qvel(torch.zeros_like(qpos))
+        u.agent.controller.reset()
+        self.legs, self.q_cmd = legs, q_look
+        for _ in range(self.cfg.settle_steps):
+            _step(u, legs, q_look[0], spec.GRIPPER.max_opening_m / 2)
+        return dict(base_height_m=height, base_pitch_rad=pitch, base_yaw_rad=yaw,
+                    gorm_reachability=float(gorm.reachability[0].max()))
+
+    # ------------------------------------------------------------------ one trial
+    def run_trial(self, env, seed: int, height_m: float) -> dict:
+        from quadwbg_ms.control.manipulation import GraspFailure, with_floor
+        from quadwbg_ms.perception import Annotation, PerceptionError
+        from quadwbg_ms.perception_io import frame_from_obs, target_mask
+        from quadwbg_ms.robot import spec
+
+        t0 = time.perf_counter()
+        env.reset(seed=seed)
+        u = env.unwrapped
+        record = dict(seed=seed, object=u.object_instance[0], height_m=height_m)
+        gen = torch.Generator().manual_seed(seed)
+        try:
+            record.update(self.place_at_gorm(u, height_m, gen))
+        except NoBasePoseError as exc:
+            return dict(record, outcome=GraspFailure.UNREACHABLE.label, reason=str(exc))
+        actor_id = int(u.object._objs[0].per_scene_id)
+        arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
+        supports = with_floor(_support_boxes(u, height_m), 1)
+        switch = self._switch_cls(1, self.rm, self.switch_config)
+        obs = u.get_obs()
+        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        try:
+            frame = frame_from_obs(obs, world_from_base=base[0].numpy())
+            self.perception.reset(frame, Annotation.from_mask(target_mask(obs, actor_id, "rgb")))
+            self._frame_T = frame.T_base_from_cam
+        except PerceptionError as exc:
+            return dict(record, outcome=GraspFailure.NO_GRASP.label, reason=f"{type(exc).__name__}: {exc}")
+        candidates, visible = None, 0
+        frames = 0
+        for _ in range(self.cfg.tracking_high_level_steps):
+            grasps_world, target_world = self._grasps_world(base)
+            if grasps_world is not None:
+                candidates = grasps_world
+                body = torch.linalg.inv(base) @ grasps_world
+                reach = self.rm.reachability(body).to(DT)
+                ok = reach >= self.switch_config.reachability_threshold
+                sel = int(ok.to(torch.long).argmax()) if bool(ok.any()) else 0
+                record["reachability"] = float(reach[sel])
+                if bool(switch.update(body[sel:sel + 1])[0]):
+                    order = torch.cat([torch.nonzero(ok)[:, 0], torch.nonzero(~ok)[:, 0]])
+                    candidates = grasps_world[order]
+                    break
+            # tracking: 8 env steps of look-at control on the target centroid, then a new detection
+            for _ in range(8):
+                base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+                if target_world is not None:
+                    inv = torch.linalg.inv(base)
+                    tgt = (inv[:, :3, :3] @ target_world[None, :, None])[:, :, 0] + inv[:, :3, 3]
+                    self.q_cmd = self.tracker.step(self.q_cmd, tgt).qpos
+                _step(u, self.legs, self.q_cmd[0], spec.GRIPPER.max_opening_m / 2)
+            obs = u.get_obs()
+            base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+            frames += 1
+            visible += int(target_mask(obs, actor_id, "depth").any())
+            try:
+                frame = frame_from_obs(obs, world_from_base=base[0].numpy())
+                self.perception.step(frame)
+                self._frame_T = frame.T_base_from_cam
+            except PerceptionError as exc:
+                logger.info("perception step failed: %s", exc)
+        record.update(tracking_frames=frames, target_visible_frames=visible)
+        if candidates is None:
+            return dict(record, outcome=GraspFailure.NO_GRASP.label, seconds=time.perf_counter() - t0)
+        if not bool(switch.grasping[0]):
+            return dict(record, outcome=GraspFailure.UNREACHABLE.label, seconds=time.perf_counter() - t0)
+        return self._grasp(u, record, candidates, base, supports, arm_idx, t0)
+
+    def _grasps_world(self, base: torch.Tensor):
+        """Detected grasps (TCP poses, world; best first) and the target centroid (world), or Nones."""
+        from quadwbg_ms.perception import grasps_to_tcp_poses
+        from quadwbg_ms.robot import spec
+
+        out = self.perception.last_output
+        if out is None or len(out.object_points) == 0:
+            return None, None
+        frame_T = self._frame_T
+        pts = out.object_points.mean(0)
+        target_world = base[0] @ torch.as_tensor(frame_T @ np.append(pts, 1.0), dtype=DT)
+        g = out.grasps[: self.cfg.max_candidates]
+        if len(g) == 0:
+            return None, target_world[:3]
+        poses = [grasps_to_tcp_poses(g[i:i + 1], frame_T, float(g.depths[i]) - spec.GRIPPER.fingertip_beyond_tcp_m)[0]
+                 for i in range(len(g))]
+        return base[0] @ torch.as_tensor(np.stack(poses), dtype=DT), target_world[:3]
+
+    def _grasp(self, u, record, candidates, base, supports, arm_idx, t0) -> dict:
+        from quadwbg_ms.control.manipulation import GraspFailure, Stage
+
+        plan = self.planner.plan(self.q_cmd, candidates[None], base, supports)
+        record.update(plan_failure=GraspFailure(int(plan.failure[0])).label,
+                      candidate_failures=[GraspFailure(int(f)).label for f in plan.candidate_failure[0]])
+        if int(plan.failure[0]) != int(GraspFailure.NONE):
+            return dict(record, outcome=GraspFailure(int(plan.failure[0])).label, seconds=time.perf_counter() - t0)
+        record["chosen_candidate"] = int(plan.index[0])
+        ex = self._executor_cls(self.planner, 1)
+        ex.start(torch.ones(1, dtype=torch.bool), candidates[plan.index][None][0], self.q_cmd, plan.q_pre, supports)
+        success = False
+        for _ in range(self.cfg.max_grasp_steps):
+            base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+            q_meas = u.agent.robot.get_qpos()[:, arm_idx].to(DT)
+            grasping = u.agent.is_grasping(u.object).cpu()
+            arm, fingers = ex.step(q_meas, base, grasping)
+            _step(u, self.legs, arm[0], float(fingers[0]))
+            info = u.evaluate()
+            success |= bool(info["success"][0])
+            if int(ex.stage[0]) in (int(Stage.DONE), int(Stage.FAILED)):
+                break
+        info = u.evaluate()
+        outcome = ex.outcome(torch.tensor([success]), info["is_grasped"].cpu(), info["fallen"].cpu())
+        return dict(record, outcome="success" if success else GraspFailure(int(outcome[0])).label,
+                    final_stage=Stage(int(ex.stage[0])).name.lower(), held_after_close=bool(ex.held_after_close[0]),
+                    lift_m=float(info["object_height_gain_m"][0]), seconds=time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------- the evaluation
+
+
+def _load_done(path: Path) -> dict[tuple, dict]:
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[(r["category"], float(r["height_m"]), int(r["trial"]))] = r
+    return done
+
+
+def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), seed: int = 0,
+        config: PickupOracleConfig | None = None) -> dict:
+    """Run the oracle-base pick-up evaluation and write ``out_dir/pickup_oracle.json``.
+
+    Args:
+        out_dir: output folder (``pickup_oracle.json``, ``pickup_oracle_trials.jsonl``).
+        trials_per_object: trials per target category and height (instances cycle through the
+            category; trial k uses seed ``seed + k``).
+        categories: categories to run (default: all 7).
+        heights: support heights (0 = floor, 0.75 = table, also 0.3 and 1.0).
+        seed: first seed.
+        config: further settings.
+    """
+    import gymnasium as gym
+    from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M
+
+    import quadwbg_ms  # noqa: F401
+    from quadwbg_ms.objects import CATEGORIES, names_in_category
+
+    cfg = config or PickupOracleConfig()
+    if trials_per_object < 1:
+        raise ValueError(f"trials_per_object must be >= 1, got {trials_per_object}")
+    categories = tuple(categories or CATEGORIES)
+    for c in categories:
+        names_in_category(c)
+    for h in heights:
+        if float(h) not in SUPPORT_HEIGHTS_M:
+            raise ValueError(f"unknown height {h!r}; valid: {SUPPORT_HEIGHTS_M}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    trials_path = out / "pickup_oracle_trials.jsonl"
+    done = _load_done(trials_path)
+    runner = OracleTrialRunner(cfg)
+    with trials_path.open("a") as log:
+        for category in categories:
+            names = names_in_category(category)
+            for height in heights:
+                todo = [k for k in range(trials_per_object) if (category, float(height), k) not in done]
+                for name in names:
+                    mine = [k for k in todo if names[k % len(names)] == name]
+                    if not mine:
+                        continue
+                    env = gym.make("QuadWBG-PickUp-v1", obs_mode="rgb+depth+segmentation", object_id=name,
+                                   support_height=float(height), camera_resolution=cfg.camera_resolution,
+                                   robot_mode="legged", control_mode="pd_joint_pos")
+                    try:
+                        for k in mine:
+                            record = dict(runner.run_trial(env, seed + k, float(height)), category=category, trial=k)
+                            done[(category, float(height), k)] = record
+                            log.write(json.dumps(record) + "\n")
+                            log.flush()
+                            logger.info("%s h=%.2f trial %d: %s", category, height, k, record["outcome"])
+                    finally:
+                        env.close()
+    return summarise(out, cfg, done, categories, heights, trials_per_object, seed)
+
+
+REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slipped", "fallen")
+
+
+def summarise(out: Path, cfg: PickupOracleConfig, done: dict, categories, heights, trials: int, seed: int) -> dict:
+    """Per category and height: success rate and failure counts; prints the table, writes the JSON."""
+    per, rows = {}, []
+    for category in categories:
+        for height in heights:
+            recs = [r for (c, h, k), r in done.items() if c == category and h == float(height) and k < trials]
+            outcomes = [r["outcome"] for r in recs]
+            rate = float(np.mean([o == "success" for o in outcomes])) if recs else 0.0
+            fails = {o: outcomes.count(o) for o in REASONS}
+            per.setdefault(category, {})[f"{float(height):.2f}"] = dict(trials=len(recs), success_rate=rate,
+                                                                       failures=fails)
+            rows.append([category, f"{float(height):.2f}", len(recs), f"{100 * rate:.1f}",
+                         " ".join(f"{k}={v}" for k, v in fails.items() if v) or "-"])
+    print_table("pick-up success, oracle base (GORM nearest), perception in the loop, legged, standing",
+                ["category", "height_m", "trials", "success %", "failures"], rows)
+    all_recs = [r for (c, h, k), r in done.items() if c in categories and h in map(float, heights) and k < trials]
+    doc = dict(result_header("pickup_oracle", seeds=list(range(seed, seed + trials)), trials=trials,
+                             settings=dict(asdict(cfg), categories=list(categories), heights=list(heights))),
+               per_category=per,
+               overall_success_rate=float(np.mean([r["outcome"] == "success" for r in all_recs])) if all_recs else 0.0,
+               base_placement="GORM nearest candidate for an oracle top-down TCP pose at the object's true centre",
+               issue_target=">= 90 % per category at floor and table heights, >= 30 trials per category")
+    (out / "pickup_oracle.json").write_text(json.dumps(doc, indent=2) + "\n")
+    return doc

@@ -1,0 +1,212 @@
+"""The planner's training environment on the batched kinematic twin (no simulator).
+
+One step is one high-level step (6.25 Hz): the normalised 5D action is mapped to the command
+(``twin.command_from_action``), held for 8 control steps of :class:`~quadwbg_ms.rl.twin.Base5DTwin`,
+then the reward set of ``config.reward`` is evaluated (``planner_rewards``) and the 38-D
+observation built (``planner_obs``). Episodes last 150 high-level steps, as the pick-up task.
+
+Targets come from a pool of episodes sampled like ``QuadWBG-PickUp-v1`` resets
+(``grasp_targets.sample_scenes``) whose GORM candidates are built once (~10 ms per target);
+each reset draws a pool entry and a fresh start heading. With ``require_candidates`` the pool
+keeps only targets that have at least one feasible GORM base pose (training); evaluation
+keeps every target. There are no contacts in the twin: the trunk can pass through supports
+(GORM's candidates avoid them, the path to them is not checked).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import torch
+
+from quadwbg_ms.reach import GORM, GORMConfig, ReachabilityMap, SupportBoxes
+from quadwbg_ms.rl import planner_rewards as terms
+from quadwbg_ms.rl.grasp_targets import SUPPORT_HEIGHTS_M, GraspAnnotationConfig, PlannerScene, sample_scenes
+from quadwbg_ms.rl.planner_obs import OBS_DIM, planner_observation, target_in_body
+from quadwbg_ms.rl.planner_rewards import GORMRewardWeights, VBCRewardWeights
+from quadwbg_ms.rl.twin import NOMINAL_COMMAND, Base5DTwin, TwinConfig, action_from_command, command_from_action, \
+    ready_tcp_in_body
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class PlannerEnvConfig:
+    """Settings of the twin planner environment."""
+
+    num_envs: int = 1024
+    """Parallel envs."""
+    reward: Literal["gorm", "vbc"] = "gorm"
+    """Reward set: the paper's GORM reward or VBC's approach/assistant terms ("w/o GORM")."""
+    episode_high_level_steps: int = 150
+    """Episode length in high-level steps (the pick-up task's limit)."""
+    heights_m: tuple[float, ...] = SUPPORT_HEIGHTS_M
+    """Support heights the scenes draw from."""
+    pool_size: int = 2048
+    """Episodes (targets with GORM candidates) in the pool."""
+    require_candidates: bool = True
+    """Keep only targets with a feasible GORM base pose."""
+    sequential_pool: bool = False
+    """Env i always takes pool entry i (evaluation); else a random entry per reset."""
+    resample_heading: bool = True
+    """Draw a fresh start heading at each reset (the pool keeps positions and targets)."""
+    seed: int = 0
+    """Seed of the scene sampler and the resets."""
+    twin: TwinConfig = field(default_factory=TwinConfig)
+    annotation: GraspAnnotationConfig = field(default_factory=GraspAnnotationConfig)
+    gorm: GORMConfig = field(default_factory=GORMConfig)
+    gorm_weights: GORMRewardWeights = field(default_factory=GORMRewardWeights)
+    vbc_weights: VBCRewardWeights = field(default_factory=VBCRewardWeights)
+
+
+def _index_supports(s: SupportBoxes, idx: torch.Tensor) -> SupportBoxes:
+    return SupportBoxes(s.pose[idx], s.half_extents_m[idx], s.valid[idx])
+
+
+def build_pool(config: PlannerEnvConfig, rm: ReachabilityMap, generator: torch.Generator
+               ) -> tuple[PlannerScene, GORM]:
+    """Scenes and their GORM candidates (filtered to feasible targets when ``require_candidates``)."""
+    scenes, gorms, have = [], [], 0
+    while have < config.pool_size:
+        n = config.pool_size - have if not config.require_candidates else max(64, int(1.4 * (config.pool_size - have)))
+        sc = sample_scenes(n, generator, config.heights_m, annotation=config.annotation)
+        g = GORM.build(sc.target_pose, rm, sc.supports(), config.gorm, generator)
+        keep = torch.arange(n) if not config.require_candidates else torch.nonzero(g.num_valid > 0).squeeze(1)
+        keep = keep[: config.pool_size - have]
+        scenes.append(PlannerScene(*(getattr(sc, f)[keep] for f in PlannerScene.__dataclass_fields__)))
+        gorms.append(tuple(getattr(g, a)[keep] for a in (
+            "target_pose", "position_m", "quaternion", "reachability", "num_valid")))
+        have += len(keep)
+    scene = PlannerScene(*(torch.cat([getattr(s, f) for s in scenes]) for f in PlannerScene.__dataclass_fields__))
+    parts = [torch.cat(p) for p in zip(*gorms)]
+    return scene, GORM(*parts, config.gorm)
+
+
+class PlannerTwinEnv:
+    """Batched high-level planner env on the twin (see the module docstring).
+
+    Attributes:
+        obs: current observations. Shape: (E, 38).
+        episode_length: high-level steps since the reset. Shape: (E,).
+    """
+
+    def __init__(self, config: PlannerEnvConfig, rm: ReachabilityMap):
+        self.config = config
+        self.rm = rm
+        self.num_envs = e = config.num_envs
+        self.gen = torch.Generator().manual_seed(config.seed)
+        self.pool, self.pool_gorm = build_pool(config, rm, self.gen)
+        logger.info("planner pool: %d targets (%.0f %% with GORM candidates)", len(self.pool.support_height_m),
+                    100 * float((self.pool_gorm.num_valid > 0).float().mean()))
+        self.twin = Base5DTwin(e, config.twin)
+        self.tcp_in_body = ready_tcp_in_body()
+        self.pool_idx = torch.zeros(e, dtype=torch.long)
+        self.gorm = self._gorm_rows(self.pool_idx)
+        self.target_pose = self.pool.target_pose[self.pool_idx].clone()
+        self.object_xy = self.pool.object_pose[self.pool_idx, :2, 3].clone()
+        self.episode_length = torch.zeros(e, dtype=torch.long)
+        nominal = action_from_command(NOMINAL_COMMAND)
+        self._nominal_action = nominal
+        self.last_action = nominal.repeat(e, 1)
+        self.last_last_action = nominal.repeat(e, 1)
+        self.closest_tcp_m = torch.zeros(e)
+        self.reset(torch.arange(e))
+
+    def _gorm_rows(self, idx: torch.Tensor) -> GORM:
+        g = self.pool_gorm
+        return GORM(g.target_pose[idx].clone(), g.position_m[idx].clone(), g.quaternion[idx].clone(),
+                    g.reachability[idx].clone(), g.num_valid[idx].clone(), g.config)
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, env_idx: torch.Tensor) -> None:
+        """Starts new episodes in ``env_idx`` (b,)."""
+        b = len(env_idx)
+        if b == 0:
+            return
+        n_pool = len(self.pool.support_height_m)
+        if self.config.sequential_pool:
+            idx = env_idx % n_pool
+        else:
+            idx = torch.randint(n_pool, (b,), generator=self.gen)
+        self.pool_idx[env_idx] = idx
+        self.gorm.update(env_idx, self._gorm_rows(idx))
+        self.target_pose[env_idx] = self.pool.target_pose[idx]
+        self.object_xy[env_idx] = self.pool.object_pose[idx, :2, 3]
+        yaw = ((2 * torch.rand(b, generator=self.gen) - 1) * math.pi if self.config.resample_heading
+               else self.pool.robot_yaw_rad[idx])
+        self.twin.reset(env_idx, self.pool.robot_xy_m[idx], yaw)
+        self.episode_length[env_idx] = 0
+        self.last_action[env_idx] = self._nominal_action
+        self.last_last_action[env_idx] = self._nominal_action
+        base = self.twin.base_pose()[env_idx]
+        self.closest_tcp_m[env_idx] = self._tcp_distance(base, self.target_pose[env_idx])
+
+    def _tcp_distance(self, base: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        tcp = base @ self.tcp_in_body
+        return (tcp[:, :3, 3] - target[:, :3, 3]).norm(dim=-1)
+
+    def observation(self) -> torch.Tensor:
+        """Current 38-D observations. Shape: (E, 38)."""
+        return planner_observation(self.twin.base_pose(), self.target_pose, self.twin.joint_positions(),
+                                   self.last_action)
+
+    def reachability(self) -> torch.Tensor:
+        """RM reachability of each target grasp from the current trunk pose. Shape: (E,)."""
+        return self.rm.reachability(target_in_body(self.twin.base_pose(), self.target_pose))
+
+    # ------------------------------------------------------------------ step
+    def step(self, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        """One high-level step.
+
+        Args:
+            action: normalised 5D actions (clipped to [-1, 1]). Shape: (E, 5).
+
+        Returns:
+            obs (E, 38) after auto-reset, reward (E,), done (E,) bool, extras with ``time_outs`` (E,),
+            ``final_reachability`` (E,) (reachability at the last step of finished episodes, NaN
+            elsewhere) and ``log`` (mean reward terms).
+        """
+        a = action.detach().to(torch.float32).clamp(-1.0, 1.0)
+        cmd = command_from_action(a)
+        self.twin.step_high_level(cmd, generator=self.gen)
+        base = self.twin.base_pose()
+        parts = self._reward_terms(base, a, cmd)
+        weights = (self.config.gorm_weights if self.config.reward == "gorm" else self.config.vbc_weights).as_dict()
+        reward = sum(weights[k] * v for k, v in parts.items())
+        self.last_last_action, self.last_action = self.last_action, a
+        self.episode_length += 1
+        done = self.episode_length >= self.config.episode_high_level_steps
+        final = torch.full((self.num_envs,), float("nan"))
+        ids = torch.nonzero(done).squeeze(1)
+        if len(ids):
+            final[ids] = self.rm.reachability(target_in_body(base[ids], self.target_pose[ids]))
+        log = {f"/planner/{k}": v.mean() for k, v in parts.items()}
+        if len(ids):
+            log["/planner/final_reachability"] = final[ids].mean()
+        self.reset(ids)
+        extras = dict(time_outs=done.clone(), final_reachability=final, log=log)
+        return self.observation(), reward, done, extras
+
+    def _reward_terms(self, base: torch.Tensor, a: torch.Tensor, cmd: torch.Tensor) -> dict[str, torch.Tensor]:
+        rate = terms.action_rate_l2(a, self.last_action)
+        acc = terms.action_acceleration_l2(a, self.last_action, self.last_last_action)
+        if self.config.reward == "gorm":
+            return dict(gorm=terms.gorm_reward(self.gorm, base), action_rate_l2=rate, action_acceleration_l2=acc)
+        w = self.config.vbc_weights
+        dist = self._tcp_distance(base, self.target_pose)
+        approach = terms.tcp_approach_progress(self.closest_tcp_m, dist, w.approach_scale_per_m)
+        self.closest_tcp_m = torch.minimum(self.closest_tcp_m, dist)
+        zero = torch.zeros_like(dist)
+        return dict(
+            tcp_approach_progress=approach,
+            base_heading_cosine=terms.base_heading_cosine(base, self.object_xy),
+            base_distance_tanh=terms.base_distance_tanh(base, self.object_xy, w.base_distance_m,
+                                                        w.base_distance_scale_per_m),
+            stand_still_when_close=terms.stand_still_when_close(cmd, dist, w.close_distance_m, w.still_speed_scale),
+            action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero)
+
+
+__all__ = ["OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_pool"]

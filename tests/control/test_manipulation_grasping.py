@@ -1,0 +1,154 @@
+"""Grasp planning (IK, collisions, failure reasons) and the grasping-phase executor (kinematic loop)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from quadwbg_ms.control.manipulation import (
+    GraspExecutor,
+    GraspFailure,
+    GraspPlanner,
+    Stage,
+    with_floor,
+)
+from quadwbg_ms.reach import ArmChain
+from quadwbg_ms.reach.so3 import make_pose, rot_z
+from quadwbg_ms.reach.supports import SupportBoxes
+from quadwbg_ms.robot import spec
+
+DT = torch.float64
+DOWN = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+"""TCP orientation approaching straight down (x = -z_world)."""
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return GraspPlanner(ArmChain.from_kinematics())
+
+
+def _base(n=1, height=0.54):
+    b = torch.eye(4, dtype=DT).repeat(n, 1, 1)
+    b[:, 2, 3] = height
+    return b
+
+
+def _grasp(xyz):
+    return make_pose(DOWN, torch.tensor(xyz, dtype=DT))
+
+
+def _ready(n=1):
+    return torch.as_tensor(spec.ARM_READY_QPOS, dtype=DT).repeat(n, 1)
+
+
+def test_plan_finds_reachable_grasp_within_limits(planner):
+    g = _grasp([0.6, 0.0, 0.30])[None, None]  # 0.24 m below the trunk origin, 0.6 m ahead
+    plan = planner.plan(_ready(), g, _base(), with_floor(None, 1))
+    assert plan.failure.tolist() == [GraspFailure.NONE]
+    assert plan.index.tolist() == [0]
+    for q in (plan.q_pre, plan.q_grasp):
+        assert (q >= planner.chain.lower - 1e-9).all() and (q <= planner.chain.upper + 1e-9).all()
+    tcp = _base()[0] @ planner.chain.fk(plan.q_grasp)[0]
+    assert torch.allclose(tcp[:3, 3], g[0, 0, :3, 3], atol=4e-3)
+    assert torch.allclose(tcp[:3, 0], g[0, 0, :3, 0], atol=0.04)
+
+
+def test_ik_converges_for_poses_of_random_reachable_configurations(planner):
+    """Pre-grasp poses taken from FK of random collision-free arm configurations are solved."""
+    from quadwbg_ms.reach.ik import solve_ik_batch
+
+    gen = torch.Generator().manual_seed(0)
+    q = planner.chain.sample_uniform(200, gen)
+    q = q[~planner.collision.in_collision(planner.chain.joint_poses(q))][:40]
+    target = planner.chain.fk(q)
+    seeds = torch.tensor(planner.config.seeds, dtype=DT)
+    res = solve_ik_batch(planner.chain, target.repeat_interleave(len(seeds), 0), seeds.repeat(len(q), 1),
+                         planner.config.ik)
+    solved = res.success.view(len(q), -1).any(-1)
+    assert solved.float().mean() >= 0.9, solved.float().mean()
+    assert (res.qpos >= planner.chain.lower - 1e-9).all() and (res.qpos <= planner.chain.upper + 1e-9).all()
+
+
+def test_failure_reasons(planner):
+    base, n = _base(4), 4
+    good = _grasp([0.6, 0.0, 0.30])
+    g = torch.stack([_grasp([2.5, 0.0, 0.05]), good, good, good])[:, None]
+    # env 2: a box right where the pre-grasp and the approach are; env 3: the candidate is padding
+    box = SupportBoxes.from_aabb(torch.tensor([[[0.45, -0.3, 0.25]]], dtype=DT).repeat(n, 1, 1),
+                                 torch.tensor([[[0.75, 0.3, 0.55]]], dtype=DT).repeat(n, 1, 1))
+    box.valid[[0, 1, 3]] = False
+    valid = torch.tensor([[True], [True], [True], [False]])
+    plan = planner.plan(_ready(n), g, base, with_floor(box, n), candidate_valid=valid)
+    assert [GraspFailure(int(f)) for f in plan.failure] == [
+        GraspFailure.IK_FAILURE, GraspFailure.NONE, GraspFailure.COLLISION, GraspFailure.NO_GRASP]
+    assert plan.index.tolist() == [-1, 0, -1, -1]
+
+
+def test_first_feasible_candidate_is_chosen(planner):
+    g = torch.stack([_grasp([2.5, 0.0, 0.05]), _grasp([0.6, 0.05, 0.30])])[None]
+    plan = planner.plan(_ready(), g, _base(), with_floor(None, 1))
+    assert plan.index.tolist() == [1]
+    assert plan.candidate_failure[0].tolist() == [GraspFailure.IK_FAILURE, GraspFailure.NONE]
+
+
+def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600):
+    """Kinematic loop: the arm follows its targets exactly; returns the executor and the stage log."""
+    ex = GraspExecutor(planner, 1)
+    plan = planner.plan(_ready(), grasp_world[:, None], base_fn(0), with_floor(None, 1))
+    assert plan.failure.tolist() == [GraspFailure.NONE]
+    ex.start(torch.ones(1, dtype=torch.bool), grasp_world, _ready(), plan.q_pre, with_floor(None, 1))
+    q, stages, tcp_at_close = _ready(), [], None
+    for k in range(steps):
+        base = base_fn(k)
+        q, fingers = ex.step(q, base, grasping_fn(ex))
+        stages.append(int(ex.stage[0]))
+        if int(ex.stage[0]) == Stage.CLOSE and tcp_at_close is None:
+            tcp_at_close = base[0] @ planner.chain.fk(q)[0]
+        if int(ex.stage[0]) in (Stage.DONE, Stage.FAILED):
+            break
+    return ex, stages, tcp_at_close, q, fingers
+
+
+def test_executor_runs_all_stages_and_lifts(planner):
+    g = _grasp([0.6, 0.0, 0.30])[None]
+    ex, stages, _, q, fingers = _run_executor(planner, g, lambda k: _base(), lambda ex: torch.tensor([True]))
+    order = [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]]
+    assert order == [Stage.APPROACH, Stage.DESCEND, Stage.CLOSE, Stage.LIFT, Stage.HOLD, Stage.DONE]
+    tcp = _base()[0] @ planner.chain.fk(q)[0]
+    assert tcp[2, 3] - g[0, 2, 3] == pytest.approx(planner.config.lift_m, abs=5e-3)
+    assert float(fingers[0]) == 0.0
+    assert ex.outcome(torch.tensor([True]), torch.tensor([True]), torch.tensor([False])).tolist() == [0]
+
+
+def test_executor_retargets_to_body_motion(planner):
+    """The body drifts 3 cm and turns 0.05 rad during the approach: the TCP still closes on the world grasp."""
+    g = _grasp([0.6, 0.0, 0.30])[None]
+
+    def base(k):
+        s = min(k / 100.0, 1.0)
+        b = make_pose(rot_z(torch.tensor([0.05 * s], dtype=DT)), torch.tensor([[0.03 * s, -0.02 * s, 0.54]], dtype=DT))
+        return b
+
+    _, _, tcp_close, _, _ = _run_executor(planner, g, base, lambda ex: torch.tensor([True]))
+    assert torch.allclose(tcp_close[:3, 3], g[0, :3, 3], atol=5e-3)
+
+
+def test_outcome_reports_missed_and_slipped(planner):
+    ex = GraspExecutor(planner, 3)
+    ex.held_after_close[:] = torch.tensor([False, True, True])
+    out = ex.outcome(torch.tensor([False, False, True]), torch.tensor([False, False, True]),
+                     torch.tensor([False, False, False]))
+    assert [GraspFailure(int(o)) for o in out] == [GraspFailure.MISSED, GraspFailure.SLIPPED, GraspFailure.NONE]
+    ex.fail(torch.tensor([True, False, False]), GraspFailure.COLLISION)
+    assert GraspFailure(int(ex.outcome(torch.zeros(3, dtype=torch.bool), torch.zeros(3, dtype=torch.bool),
+                                       torch.zeros(3, dtype=torch.bool))[0])).label == "collision"
+
+
+@pytest.mark.slow
+def test_oracle_pickup_one_trial(tmp_path):
+    """End to end in the legged PickUp env: one Ball trial on the floor (~15 s)."""
+    from quadwbg_ms.eval.pickup_oracle import run
+
+    doc = run(tmp_path, 1, categories=("Ball",), heights=(0.0,))
+    assert (tmp_path / "pickup_oracle.json").exists()
+    assert doc["per_category"]["Ball"]["0.00"]["trials"] == 1
