@@ -38,7 +38,7 @@ VARIANTS = ("stereo", "ideal", "transparent")
 
 @dataclass
 class GraspEvalConfig:
-    """Settings of the grasp evaluation."""
+    """Top-1 grasp success of the perception pipeline, executed by a free-floating gripper."""
 
     trials: int = 30
     """Trials per category and variant."""

@@ -70,7 +70,34 @@ def _grasp_config():
     return GraspEvalConfig
 
 
+@dataclass
+class PickupEval:
+    """Whole-body pick-up with perception in the loop (``--planner oracle``: GORM-optimal base)."""
+
+    planner: str = "oracle"
+    """Base placement / planner: oracle (GORM nearest candidate, body standing)."""
+    trials_per_object: int = 3
+    """Trials per category and height (instances cycle within a category)."""
+    out: Path = Path("out/eval")
+    """Output folder; writes pickup_oracle.json and the resumable pickup_oracle_trials.jsonl."""
+    categories: tuple[str, ...] = ()
+    """Categories (default: all 7)."""
+    heights: tuple[float, ...] = (0.0, 0.75)
+    """Support heights (0 floor, 0.3 box, 0.75 table, 1.0 shelf)."""
+    seed: int = 0
+    """First seed; trial k uses seed + k."""
+
+
+def _pickup(cfg: PickupEval) -> None:
+    if cfg.planner != "oracle":
+        raise ValueError(f"--planner {cfg.planner!r} is not available yet; valid: 'oracle'")
+    from quadwbg_ms.eval.pickup_oracle import run
+
+    run(cfg.out, cfg.trials_per_object, categories=cfg.categories or None, heights=cfg.heights, seed=cfg.seed)
+
+
 EVALUATIONS = {
+    "pickup": (PickupEval, _pickup),
     "workspace": (WorkspaceEval, _workspace),
     "grasp": (_grasp_config(), _grasp),
     "loco": (LocoEval, _loco),

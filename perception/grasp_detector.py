@@ -74,6 +74,9 @@ class GraspDetectorConfig:
     the approach axis): grasps through the middle hold with less torque and do not pinch corners."""
     centre_sigma_m: float = 0.03
     """Length scale of the centring term ``exp(-(d / sigma)^2)``."""
+    mirror_unseen_back: bool = True
+    """Collision-check the fingers also against the target's visible points mirrored behind it
+    (a stand-in for its unseen back, see :func:`_mirror_unseen_back`)."""
     min_score: float = 0.2
     """Grasps below this score are dropped ("no grasp" rather than a bad one)."""
     max_scene_points_inside: int = 2
@@ -186,7 +189,8 @@ class AntipodalGraspDetector:
         R, t, width, score = (x[keep][order] for x in (R, t, width, score))
         if len(t) == 0:
             return GraspGroup()
-        free = self._collision_free(np.concatenate([obj, _mirror_unseen_back(obj, vp)]), scene, R, t, width)
+        solid = np.concatenate([obj, _mirror_unseen_back(obj, vp)]) if c.mirror_unseen_back else obj
+        free = self._collision_free(solid, scene, R, t, width)
         n = int(free.sum())
         if n == 0:
             logger.debug("all %d grasp candidates collide", len(t))

@@ -3,6 +3,7 @@
     quadwbg build-assets              build the robot description and the object set
     quadwbg demo --out out/demo       stand-and-look demo (images + video)
     quadwbg bench --out out/bench     speed benchmarks
+    quadwbg export --out DIR          rendered dataset export (HDF5 shards, manifest, checksums)
     quadwbg eval <name> ... --out DIR evaluations (``quadwbg eval --help`` lists them)
 
 Bad input ends with a one-line ``error: ...`` and exit code 2.
@@ -61,13 +62,22 @@ def _demo(cfg) -> None:
           f"{summary['base_height_m']['end']:.3f} m, fallen={summary['fallen']}")
 
 
+def _export(cfg) -> None:
+    from quadwbg_ms.dataset import run_export
+
+    summary = run_export(cfg)
+    print(f"exported {summary['frames']} frames to {cfg.out} ({summary['frames_per_s']:.2f} frames/s)")
+
+
 def _commands() -> dict[str, tuple[type, Callable]]:
+    from quadwbg_ms.dataset import ExportConfig
     from quadwbg_ms.demo import DemoConfig
 
     return {
         "build-assets": (BuildAssets, build_assets),
         "demo": (DemoConfig, _demo),
         "bench": (Bench, bench),
+        "export": (ExportConfig, _export),
     }
 
 

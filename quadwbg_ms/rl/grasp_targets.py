@@ -9,7 +9,9 @@ object at least 0.12 m inside the box's edges). The object frame is its bottom c
 Grasp annotation model (a stand-in for the grasp detector, which the twin cannot run): one
 6-DoF TCP pose per object (x = approach, y = closing, graspnetAPI's gripper axes):
 
-* **top-down** (probability ``top_grasp_prob``): approach straight down, tilted by up to
+* **top-down** (probability ``top_grasp_prob_by_height``, by the height of the object's base: 1 on the floor, 0.5 on the 0.3 m box, 0.25 on the table, 0 on the 1 m shelf,
+  because with the default RM a side grasp of a cup on the floor and a top-down grasp on the
+  shelf have no feasible base pose at all, measured 97 % and 100 % of 128 each): approach straight down, tilted by up to
   ``top_tilt_max_rad`` about a random horizontal axis, closing axis at a uniform random yaw
   (the objects are treated as yaw-symmetric); TCP ``top_depth_m`` below the object's top
   (at least at its centre);
@@ -44,8 +46,9 @@ CUP_EXTENTS_M = ((0.07, 0.07, 0.07), (0.08, 0.08, 0.085), (0.09, 0.09, 0.1), (0.
 class GraspAnnotationConfig:
     """Distribution of annotated target grasps on an object (see the module docstring)."""
 
-    top_grasp_prob: float = 0.5
-    """Share of top-down grasps (the rest approach from the side)."""
+    top_grasp_prob_by_height: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.3, 0.5), (0.75, 0.25), (1.0, 0.0))
+    """(support height m, share of top-down grasps); the knot nearest the object's base height
+    applies (the rest approach from the side)."""
     top_tilt_max_rad: float = math.radians(20.0)
     """Largest tilt of a top-down approach from vertical."""
     top_depth_m: float = 0.03
@@ -161,7 +164,9 @@ def annotate_grasps(object_pose: torch.Tensor, extents_m: torch.Tensor, robot_xy
     up = object_pose[:, :3, 2]
     half_h = extents_m[:, 2].to(torch.float32) / 2
     centre = object_pose[:, :3, 3] + half_h[:, None] * up
-    top = _rand(g, e) < config.top_grasp_prob
+    knots = torch.tensor(config.top_grasp_prob_by_height, dtype=torch.float32).T.contiguous()
+    nearest = (object_pose[:, 2, 3, None] - knots[0]).abs().argmin(-1)
+    top = _rand(g, e) < knots[1][nearest]
     # top-down: approach -z tilted about a random horizontal axis; closing at a random yaw
     tilt = config.top_tilt_max_rad * _rand(g, e)
     tilt_dir = 2 * math.pi * _rand(g, e)

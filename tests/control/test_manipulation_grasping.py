@@ -121,8 +121,11 @@ def test_executor_runs_all_stages_and_lifts(planner):
 
 
 def test_executor_retargets_to_body_motion(planner):
-    """The body drifts 3 cm and turns 0.05 rad during the approach: the TCP still closes on the world grasp."""
-    g = _grasp([0.6, 0.0, 0.30])[None]
+    """The body drifts 3 cm and turns 0.05 rad during the approach: the TCP still closes on the world grasp.
+
+    (A grasp away from joint 2's limit: at (0.6, 0, 0.30) joint 2 is at 2.93 of 2.97 rad and the
+    drift pushes the pose out of reach.)"""
+    g = _grasp([0.55, 0.0, 0.40])[None]
 
     def base(k):
         s = min(k / 100.0, 1.0)

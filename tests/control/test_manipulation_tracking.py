@@ -91,8 +91,8 @@ def test_target_stays_in_view_and_camera_in_sphere_over_scripted_body_motion(tra
         q = state.qpos
         cam = tracker.camera_pose(q)
         in_view += int(camera_fov_contains(cam, in_body((k + 1) * dt), HALF_FOV_H, HALF_FOV_V)[0])
-        in_sphere += int(((cam[0, :3, 3] - torch.tensor(SPHERE_CENTRE_M, dtype=torch.float64)).norm()
-                          <= SPHERE_RADIUS_M + 1e-3))
+        in_sphere += int((cam[0, :3, 3] - torch.tensor(SPHERE_CENTRE_M, dtype=torch.float64)).norm()
+                          <= SPHERE_RADIUS_M + 1e-3)
     assert in_view / steps >= 0.95
     assert in_sphere == steps
 

@@ -160,7 +160,16 @@ def test_episodes_in_maniskill_format(exported):
 
 
 def test_interrupt_before_any_shard_leaves_no_folder(tmp_path, monkeypatch):
-    _Recorder(monkeypatch, interrupt_at=1)
+    """A first run stopped inside its first shard removes the folder it created (no env needed)."""
+    from quadwbg_ms.dataset import export
+
+    def write_shard(self, shard, bar):
+        with ShardWriter(self.root / shard_name(shard), 3, 8, 8, 4):
+            assert (self.root / "manifest.json").exists()
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(export._Exporter, "open", lambda self: None)
+    monkeypatch.setattr(export._Exporter, "write_shard", write_shard)
     out = tmp_path / "ds"
     with pytest.raises(KeyboardInterrupt):
         run_export(tiny_config(out))

@@ -87,3 +87,19 @@ def test_good_settings_pass(tmp_path):
     assert validate_export_config(ExportConfig(out=tmp_path / "new", object_category="Cup",
                                                support_height="0.75")) is None
     assert list(tmp_path.iterdir()) == []  # the write probe leaves nothing
+
+
+def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys):
+    """Runs once ``quadwbg export`` is wired into cli.py (skipped before)."""
+    from quadwbg_ms import cli
+
+    if "export" not in cli._commands():
+        pytest.skip("quadwbg export is not wired into cli.py yet")
+    out = tmp_path / "export"
+    for argv in (["--frames", "0"], ["--object-category", "Teapot"]):
+        with pytest.raises(SystemExit) as exc_info:
+            cli.main(["export", "--out", str(out), *argv])
+        assert exc_info.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: ") and "\n" not in err
+        assert not out.exists()

@@ -167,7 +167,7 @@ class GraspExecutor:
         Returns:
             Arm joint targets (N, 6) and finger targets (half opening, m) (N,).
         """
-        c, pc = self.config, self.planner.config
+        c = self.config
         dt = self.q_cmd.dtype
         q_measured, base_world = q_measured.to(dt), base_world.to(dt)
         act = self.active

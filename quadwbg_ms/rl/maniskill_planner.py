@@ -1,0 +1,114 @@
+"""The high-level planner on ``QuadWBG-PickUp-v1`` in the ``base_5d`` mode (one CPU env).
+
+Same interface as the twin: :meth:`ManiSkillPlannerEnv.reset` / :meth:`step` take and return
+the 38-D observation of :func:`quadwbg_ms.rl.planner_obs.planner_observation` and the
+normalised 5D action. One high-level step holds the command for 8 env (control) steps; the arm
+is commanded to ``spec.ARM_READY_QPOS`` and the gripper open, as the twin assumes.
+
+The target grasp is drawn once per episode from the annotation model of
+:mod:`quadwbg_ms.rl.grasp_targets` on the task's ground-truth object pose (the perception
+stack is not in this loop), stored in the object frame and re-expressed with the object's
+current pose at every step (the object may be pushed).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import torch
+
+import quadwbg_ms  # noqa: F401  (registers the tasks)
+from quadwbg_ms.objects import load_catalog
+from quadwbg_ms.reach.so3 import invert_pose
+from quadwbg_ms.rl.grasp_targets import GraspAnnotationConfig, annotate_grasps
+from quadwbg_ms.rl.planner_obs import planner_observation, target_in_body
+from quadwbg_ms.rl.twin import CONTROL_STEPS_PER_HIGH_LEVEL, NOMINAL_COMMAND, action_from_command, \
+    command_from_action
+from quadwbg_ms.robot import spec
+
+
+class ManiSkillPlannerEnv:
+    """One ``QuadWBG-PickUp-v1`` env (``robot_mode="base_5d"``, ``control_mode="base_5d"``) for the planner.
+
+    Args:
+        support_height: 0, 0.3, 0.75, 1.0 or "random".
+        object_category: object category of the task (default Cup, as the paper's ablation).
+        annotation: grasp annotation model.
+        control_steps_per_high_level: env steps per planner step (8: 6.25 Hz).
+    """
+
+    def __init__(self, support_height=0.0, object_category: str = "Cup",
+                 annotation: GraspAnnotationConfig = GraspAnnotationConfig(),
+                 control_steps_per_high_level: int = CONTROL_STEPS_PER_HIGH_LEVEL, **env_kwargs):
+        kwargs = dict(robot_mode="base_5d", control_mode="base_5d", obs_mode="state", object_category=object_category,
+                      support_height=support_height, ir_projector=False, reconfiguration_freq=1)
+        kwargs.update(env_kwargs)
+        self.env = gym.make("QuadWBG-PickUp-v1", **kwargs)
+        self.u = self.env.unwrapped
+        self.annotation = annotation
+        self.steps_per_high_level = control_steps_per_high_level
+        self._catalog = load_catalog()
+        self._joint_idx = self.u.agent.joint_indices(list(spec.LEG_JOINT_NAMES) + list(spec.ARM_JOINT_NAMES)).cpu()
+        self._arm = torch.as_tensor(spec.ARM_READY_QPOS, dtype=torch.float32)
+        self._grip = torch.tensor([spec.GRIPPER.max_opening_m / 2])
+        self.last_action = action_from_command(NOMINAL_COMMAND)[None]
+
+    def close(self) -> None:
+        self.env.close()
+
+    # ------------------------------------------------------------------ state
+    def base_pose(self) -> torch.Tensor:
+        """Trunk pose in the world. Shape: (1, 4, 4)."""
+        return self.u.base_pose.to_transformation_matrix().cpu().to(torch.float32)
+
+    def object_pose(self) -> torch.Tensor:
+        """Object frame (bottom centre) in the world. Shape: (1, 4, 4)."""
+        return self.u.object.pose.to_transformation_matrix().cpu().to(torch.float32)
+
+    def target_pose(self) -> torch.Tensor:
+        """Target grasp (TCP) pose in the world, following the object. Shape: (1, 4, 4)."""
+        return self.object_pose() @ self._grasp_in_object
+
+    def joint_positions(self) -> torch.Tensor:
+        """12 legs + 6 arm joints. Shape: (1, 18)."""
+        return self.u.agent.robot.get_qpos().cpu()[:, self._joint_idx].to(torch.float32)
+
+    def observation(self) -> torch.Tensor:
+        return planner_observation(self.base_pose(), self.target_pose(), self.joint_positions(), self.last_action)
+
+    def target_in_body(self) -> torch.Tensor:
+        """Target grasp in the body frame. Shape: (1, 4, 4)."""
+        return target_in_body(self.base_pose(), self.target_pose())
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, seed: int) -> torch.Tensor:
+        """New episode (task reset with ``seed``, grasp drawn with the same seed). Returns obs (1, 38)."""
+        self.env.reset(seed=seed)
+        name = self.u.object_instance[0]
+        ext = torch.tensor([self._catalog[name]["extents_m"]], dtype=torch.float32)
+        gen = torch.Generator().manual_seed(int(seed))
+        obj = self.object_pose()
+        target = annotate_grasps(obj, ext, self.base_pose()[:, :2, 3], gen, self.annotation)
+        self._grasp_in_object = invert_pose(obj) @ target
+        self.last_action = action_from_command(NOMINAL_COMMAND)[None]
+        return self.observation()
+
+    def step(self, action: torch.Tensor) -> torch.Tensor:
+        """One high-level step with a normalised action (1, 5). Returns obs (1, 38)."""
+        a = action.detach().to(torch.float32).reshape(1, 5).clamp(-1.0, 1.0)
+        self.step_command(command_from_action(a))
+        self.last_action = a
+        return self.observation()
+
+    def step_command(self, command: torch.Tensor, steps: int | None = None) -> None:
+        """Holds a physical 5D command (1, 5) for ``steps`` env steps (default: one high-level step)."""
+        full = torch.cat([command.reshape(5), self._arm, self._grip])[None]
+        for _ in range(steps or self.steps_per_high_level):
+            self.env.step(full)
+
+
+def reachability_now(env: ManiSkillPlannerEnv, rm) -> float:
+    """RM reachability of the target grasp from the current trunk pose."""
+    return float(rm.reachability(env.target_in_body())[0])
+
+
+__all__ = ["ManiSkillPlannerEnv", "reachability_now"]

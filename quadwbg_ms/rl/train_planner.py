@@ -1,0 +1,211 @@
+"""PPO (rsl-rl-lib 5.5) training of the high-level planner on the batched kinematic twin.
+
+    python -m quadwbg_ms.rl.train_planner --reward gorm --num-envs 2048 --iterations 300 \\
+        --out assets/checkpoints/planner_gorm
+
+Writes, together, to ``out``: ``policy.pt`` (TorchScript: obs normaliser + deterministic actor,
+``(N, 38) -> (N, 5)`` normalised actions), ``model.pt`` (rsl-rl checkpoint), ``config.yaml``
+(this config and the resolved rsl-rl config), ``command.txt``, ``figures.json`` (curves, budget,
+final figures) and ``training_curve.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import torch
+import yaml
+
+from quadwbg_ms.reach import ReachabilityMap, RMConfig, load_or_build
+from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
+from quadwbg_ms.rl.vec_env import PlannerVecEnv
+
+logger = logging.getLogger(__name__)
+FORMAT_VERSION = 1
+
+
+@dataclass
+class PPOConfig:
+    """PPO and network settings passed to rsl-rl."""
+
+    num_steps_per_env: int = 24
+    """Rollout length per env and iteration (high-level steps)."""
+    learning_rate: float = 1e-3
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    entropy_coef: float = 0.005
+    desired_kl: float = 0.01
+    max_grad_norm: float = 1.0
+    init_noise_std: float = 0.8
+    """Initial std of the Gaussian action distribution (normalised action units)."""
+    hidden_dims: tuple[int, ...] = (128, 64)
+    """Actor and critic MLP hidden layers."""
+
+
+@dataclass
+class TrainPlannerConfig:
+    """``quadwbg train planner``: PPO on the twin."""
+
+    reward: Literal["gorm", "vbc"] = "gorm"
+    """Reward set: GORM (paper) or VBC approach/assistant terms (the "w/o GORM" ablation)."""
+    num_envs: int = 2048
+    """Parallel twin envs."""
+    iterations: int = 300
+    """PPO iterations."""
+    seed: int = 0
+    """Seed of torch, the scene pool and the resets."""
+    out: Path = Path("out/planner")
+    """Output folder."""
+    pool_size: int = 2048
+    """Targets in the scene pool (GORM built once for each, ~10 ms per target)."""
+    num_threads: int = 1
+    """torch CPU threads (the machine is shared)."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+
+def rsl_rl_config(cfg: TrainPlannerConfig) -> dict:
+    """The rsl-rl runner config for ``cfg``."""
+    p = cfg.ppo
+    mlp = dict(class_name="MLPModel", hidden_dims=list(p.hidden_dims), activation="elu", obs_normalization=True)
+    return dict(
+        num_steps_per_env=p.num_steps_per_env, save_interval=10**9, check_for_nan=True,
+        obs_groups={"actor": ["policy"], "critic": ["policy"]},
+        algorithm=dict(class_name="PPO", learning_rate=p.learning_rate, num_learning_epochs=p.num_learning_epochs,
+                       num_mini_batches=p.num_mini_batches, clip_param=p.clip_param, gamma=p.gamma, lam=p.lam,
+                       value_loss_coef=1.0, entropy_coef=p.entropy_coef, max_grad_norm=p.max_grad_norm,
+                       use_clipped_value_loss=True, schedule="adaptive", desired_kl=p.desired_kl),
+        actor=dict(mlp, distribution_cfg=dict(class_name="GaussianDistribution", init_std=p.init_noise_std)),
+        critic=dict(mlp),
+    )
+
+
+class _StatsVecEnv(PlannerVecEnv):
+    """Accumulates the mean step reward and the final reachability of finished episodes."""
+
+    def __init__(self, env: PlannerTwinEnv):
+        super().__init__(env)
+        self.clear()
+
+    def clear(self) -> None:
+        self.reward_sum, self.steps, self.reach = 0.0, 0, []
+
+    def step(self, actions):
+        obs, reward, done, extras = super().step(actions)
+        self.reward_sum += float(reward.mean())
+        self.steps += 1
+        fin = extras["log"].get("/planner/final_reachability")
+        if fin is not None:
+            self.reach.append((float(fin), int(done.sum())))
+        return obs, reward, done, extras
+
+
+def _plain(obj):
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, command: str | None = None) -> dict:
+    """Trains a planner and writes the outputs (module docstring). Returns the figures dict.
+
+    Args:
+        cfg: the training config.
+        rm: reachability map (default: ``load_or_build(RMConfig())``, the cached default map).
+        command: the command line recorded in ``command.txt`` (default: ``sys.argv``).
+    """
+    from rsl_rl.runners import OnPolicyRunner
+
+    torch.set_num_threads(cfg.num_threads)
+    torch.manual_seed(cfg.seed)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    rm = rm if rm is not None else load_or_build(RMConfig(), progress=False)
+    env_cfg = PlannerEnvConfig(num_envs=cfg.num_envs, reward=cfg.reward, pool_size=cfg.pool_size, seed=cfg.seed)
+    env = _StatsVecEnv(PlannerTwinEnv(env_cfg, rm))
+    setup_s = time.perf_counter() - t0
+    train_cfg = rsl_rl_config(cfg)
+    runner = OnPolicyRunner(env, json.loads(json.dumps(train_cfg)), log_dir=None, device="cpu")
+    curve = []
+    t1 = time.perf_counter()
+    for it in range(cfg.iterations):
+        env.clear()
+        runner.learn(1, init_at_random_ep_len=(it == 0))
+        n_done = sum(n for _, n in env.reach)
+        reach = sum(r * n for r, n in env.reach) / n_done if n_done else float("nan")
+        curve.append(dict(iteration=it, mean_step_reward=env.reward_sum / max(env.steps, 1),
+                          final_reachability=reach, episodes=n_done))
+        if it % 10 == 0 or it == cfg.iterations - 1:
+            logger.info("it %d  reward %.4f  final reachability %.3f (%d episodes)  %.0f s", it,
+                        curve[-1]["mean_step_reward"], reach, n_done, time.perf_counter() - t1)
+    train_s = time.perf_counter() - t1
+    runner.save(str(out / "model.pt"))
+    runner.export_policy_to_jit(str(out), "policy.pt")
+    steps = cfg.iterations * cfg.ppo.num_steps_per_env * cfg.num_envs
+    tail = [c for c in curve[-10:] if c["episodes"]]
+    figures = dict(
+        format_version=FORMAT_VERSION, reward=cfg.reward, iterations=cfg.iterations, num_envs=cfg.num_envs,
+        env_steps_high_level=steps, env_steps_control=steps * 8, train_wall_s=round(train_s, 1),
+        setup_wall_s=round(setup_s, 1), torch_threads=cfg.num_threads, seed=cfg.seed,
+        final_mean_step_reward=curve[-1]["mean_step_reward"],
+        final_reachability_last10=(sum(c["final_reachability"] * c["episodes"] for c in tail)
+                                   / max(sum(c["episodes"] for c in tail), 1)) if tail else None,
+        curve=curve)
+    (out / "figures.json").write_text(json.dumps(figures, indent=1))
+    (out / "config.yaml").write_text(yaml.safe_dump(dict(train=_plain(asdict(cfg)), env=_plain(asdict(env_cfg)),
+                                                         rsl_rl=train_cfg), sort_keys=False))
+    (out / "command.txt").write_text((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
+    _plot(curve, out / "training_curve.png", cfg.reward)
+    return figures
+
+
+def _plot(curve: list[dict], path: Path, reward: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    it = [c["iteration"] for c in curve]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax[0].plot(it, [c["mean_step_reward"] for c in curve])
+    ax[0].set(xlabel="PPO iteration", ylabel="mean reward per high-level step", title=f"reward: {reward}")
+    ax[1].plot(it, [c["final_reachability"] for c in curve])
+    ax[1].set(xlabel="PPO iteration", ylabel="RM reachability at episode end", ylim=(0, 1))
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def load_policy(path: Path | str) -> torch.jit.ScriptModule:
+    """The exported planner: ``(N, 38)`` observations -> ``(N, 5)`` normalised actions."""
+    policy = torch.jit.load(str(Path(path) / "policy.pt") if Path(path).is_dir() else str(path))
+    policy.eval()
+    return policy
+
+
+def main() -> None:
+    import tyro
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    run_train(tyro.cli(TrainPlannerConfig))
+
+
+if __name__ == "__main__":
+    main()
+
+
+__all__ = ["PPOConfig", "TrainPlannerConfig", "load_policy", "rsl_rl_config", "run_train"]
