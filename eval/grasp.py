@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from quadwbg_ms.eval.report import print_table, result_header
+from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
 
 logger = logging.getLogger(__name__)
 
@@ -128,16 +128,6 @@ def run_trial(env, perception, seed: int, variant: str) -> dict:
     return dict(record, outcome=execute_grasp(env, tcp))
 
 
-def _load_done(path: Path) -> dict[tuple, dict]:
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                r = json.loads(line)
-                done[(r["variant"], r["category"], r["trial"])] = r
-    return done
-
-
 def run(cfg: GraspEvalConfig) -> dict:
     import gymnasium as gym
     from quadwbg_ms.perception import Perception
@@ -156,7 +146,7 @@ def run(cfg: GraspEvalConfig) -> dict:
             raise ValueError(f"unknown variant {v!r}; valid: {', '.join(VARIANTS)}")
     cfg.out.mkdir(parents=True, exist_ok=True)
     trials_path = cfg.out / "grasp_trials.jsonl"
-    done = _load_done(trials_path)
+    done = load_finished_trials(trials_path, lambda r: (r["variant"], r["category"], r["trial"]))
     jobs = [(v, c) for v in cfg.variants for c in categories if v != "transparent" or c in TRANSPARENT_CATEGORIES]
     perception = Perception()
     total = sum(cfg.trials for _ in jobs)

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from quadwbg_ms.eval.report import print_table, result_header
+from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
 
 logger = logging.getLogger(__name__)
 
@@ -279,16 +279,6 @@ class OracleTrialRunner:
 # ---------------------------------------------------------------------- the evaluation
 
 
-def _load_done(path: Path) -> dict[tuple, dict]:
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                r = json.loads(line)
-                done[(r["category"], float(r["height_m"]), int(r["trial"]))] = r
-    return done
-
-
 def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), seed: int = 0,
         config: PickupOracleConfig | None = None) -> dict:
     """Run the oracle-base pick-up evaluation and write ``out_dir/pickup_oracle.json``.
@@ -320,7 +310,7 @@ def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), s
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     trials_path = out / "pickup_oracle_trials.jsonl"
-    done = _load_done(trials_path)
+    done = load_finished_trials(trials_path, lambda r: (r["category"], float(r["height_m"]), int(r["trial"])))
     runner = OracleTrialRunner(cfg)
     with trials_path.open("a") as log:
         for category in categories:

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 
 def result_header(name: str, seeds, trials: int | None = None, settings: dict | None = None) -> dict:
@@ -33,3 +36,14 @@ def format_table(title: str, columns: list[str], rows: list[list]) -> str:
 
 def print_table(title: str, columns: list[str], rows: list[list]) -> None:
     print(format_table(title, columns, rows), flush=True)
+
+
+def load_finished_trials(path: Path, key: Callable[[dict], tuple]) -> dict[tuple, dict]:
+    """Records of a resumable evaluation's JSONL log (one finished trial per line), by ``key``."""
+    done = {}
+    if Path(path).exists():
+        for line in Path(path).read_text().splitlines():
+            if line.strip():
+                record = json.loads(line)
+                done[key(record)] = record
+    return done
