@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import torch
+
 from quadwbg_ms.eval.report import print_table, result_header
 
 STEPS = 300
@@ -19,9 +20,9 @@ STEPS = 300
 
 def _make_env():
     import gymnasium as gym
-    import quadwbg_ms.tasks.loco5d  # noqa: F401
 
     import quadwbg_ms  # noqa: F401
+    import quadwbg_ms.tasks.loco5d  # noqa: F401
 
     return gym.make("QuadWBG-Loco5D-v1", obs_mode="state")
 

@@ -19,6 +19,7 @@ import time
 from dataclasses import asdict
 
 import numpy as np
+
 from quadwbg_ms.perception import (
     Annotation,
     Perception,

@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
 from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
 
 logger = logging.getLogger(__name__)
@@ -105,7 +106,6 @@ def run_trial(env, perception, seed: int, variant: str) -> dict:
     """Reset, perceive, execute one trial; returns its record."""
     from quadwbg_ms.perception import Annotation, PerceptionError, grasps_to_tcp_poses
     from quadwbg_ms.perception.metrics import mask_iou
-
     from quadwbg_ms.perception_io import frame_from_obs, target_mask
     from quadwbg_ms.robot import spec
 
@@ -130,11 +130,11 @@ def run_trial(env, perception, seed: int, variant: str) -> dict:
 
 def run(cfg: GraspEvalConfig) -> dict:
     import gymnasium as gym
-    from quadwbg_ms.perception import Perception
     from tqdm import tqdm
 
     import quadwbg_ms  # noqa: F401
     from quadwbg_ms.objects import CATEGORIES, TRANSPARENT_CATEGORIES, names_in_category
+    from quadwbg_ms.perception import Perception
 
     if cfg.trials < 1:
         raise ValueError(f"--trials must be >= 1, got {cfg.trials}")

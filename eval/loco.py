@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
 from quadwbg_ms.eval.report import print_table, result_header
 
 logger = logging.getLogger(__name__)
@@ -35,10 +36,10 @@ SETTLE_S = 1.0
 
 def make_env(randomize_dynamics: bool, arm_motion: bool = True):
     import gymnasium as gym
-    import quadwbg_ms.tasks.loco5d  # noqa: F401
-    from quadwbg_ms.tasks.loco5d import Loco5DConfig, Loco5DRandomization
 
     import quadwbg_ms  # noqa: F401
+    import quadwbg_ms.tasks.loco5d  # noqa: F401
+    from quadwbg_ms.tasks.loco5d import Loco5DConfig, Loco5DRandomization
 
     cfg = Loco5DConfig(arm_motion=arm_motion, randomization=Loco5DRandomization(enabled=randomize_dynamics))
     return gym.make("QuadWBG-Loco5D-v1", obs_mode="state", loco_config=cfg,

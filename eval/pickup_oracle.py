@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
 from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
 
 logger = logging.getLogger(__name__)
@@ -72,9 +73,8 @@ def _pose_from_raw(raw: torch.Tensor) -> torch.Tensor:
 
 
 def _support_boxes(u, height_m: float):
-    from quadwbg_ms.tasks.pickup import SUPPORT_FOOTPRINTS_M
-
     from quadwbg_ms.reach.supports import SupportBoxes
+    from quadwbg_ms.tasks.pickup import SUPPORT_FOOTPRINTS_M
 
     if height_m <= 0:
         return None
@@ -95,8 +95,6 @@ class OracleTrialRunner:
     """Everything a trial needs, built once per process (RMs, kinematics, perception)."""
 
     def __init__(self, cfg: PickupOracleConfig):
-        from quadwbg_ms.perception import Perception
-
         from quadwbg_ms.control.manipulation import (
             GraspExecutor,
             GraspPlanner,
@@ -104,6 +102,7 @@ class OracleTrialRunner:
             PhaseSwitch,
             SwitchConfig,
         )
+        from quadwbg_ms.perception import Perception
         from quadwbg_ms.reach import ArmChain, RMConfig, load_or_build
         from quadwbg_ms.robot import spec
 
@@ -161,9 +160,8 @@ class OracleTrialRunner:
 
     # ------------------------------------------------------------------ one trial
     def run_trial(self, env, seed: int, height_m: float) -> dict:
-        from quadwbg_ms.perception import Annotation, PerceptionError
-
         from quadwbg_ms.control.manipulation import GraspFailure, with_floor
+        from quadwbg_ms.perception import Annotation, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs, target_mask
         from quadwbg_ms.robot import spec
 
@@ -231,7 +229,6 @@ class OracleTrialRunner:
     def _grasps_world(self, base: torch.Tensor):
         """Detected grasps (TCP poses, world; best first) and the target centroid (world), or Nones."""
         from quadwbg_ms.perception import grasps_to_tcp_poses
-
         from quadwbg_ms.robot import spec
 
         out = self.perception.last_output
@@ -293,10 +290,10 @@ def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), s
         config: further settings.
     """
     import gymnasium as gym
-    from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M
 
     import quadwbg_ms  # noqa: F401
     from quadwbg_ms.objects import CATEGORIES, names_in_category
+    from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M
 
     cfg = config or PickupOracleConfig()
     if trials_per_object < 1:

@@ -4,6 +4,7 @@
     quadwbg demo --out out/demo       stand-and-look demo (images + video)
     quadwbg bench --out out/bench     speed benchmarks
     quadwbg export --out DIR          rendered dataset export (HDF5 shards, manifest, checksums)
+    quadwbg report --out out/report   one page with every evaluation beside the paper
     quadwbg eval <name> ... --out DIR evaluations (``quadwbg eval --help`` lists them)
 
 Bad input ends with a one-line ``error: ...`` and exit code 2.
@@ -69,15 +70,23 @@ def _export(cfg) -> None:
     print(f"exported {summary['frames']} frames to {cfg.out} ({summary['frames_per_s']:.2f} frames/s)")
 
 
+def _report(cfg) -> None:
+    from quadwbg_ms.eval.report_html import build_report
+
+    print(f"report: {build_report(cfg)}")
+
+
 def _commands() -> dict[str, tuple[type, Callable]]:
     from quadwbg_ms.dataset import ExportConfig
     from quadwbg_ms.demo import DemoConfig
+    from quadwbg_ms.eval.report_html import ReportConfig
 
     return {
         "build-assets": (BuildAssets, build_assets),
         "demo": (DemoConfig, _demo),
         "bench": (Bench, bench),
         "export": (ExportConfig, _export),
+        "report": (ReportConfig, _report),
     }
 
 

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+
 from quadwbg_ms.eval.grasp import GraspEvalConfig, execute_grasp, run
 
 
@@ -54,6 +55,20 @@ def test_eval_writes_json_and_resumes(tmp_path):
     assert len(lines) == 1
     run(cfg)  # resumes: nothing left to do, nothing appended
     assert len((tmp_path / "grasp_trials.jsonl").read_text().splitlines()) == 1
+    # the report shows the measured row beside the paper's figure
+    from quadwbg_ms.eval.report_html import ReportConfig, build_report
+
+    page = build_report(ReportConfig(out=tmp_path / "report", inputs=(tmp_path,), sample_frame=False)).read_text()
+    rate = 100 * doc["per_category"]["stereo"]["Ball"]["success_rate"]
+    assert f"{rate:.1f} (1)" in page and "91.66" in page
+    assert (tmp_path / "report" / "report.md").exists()
+
+
+def test_report_without_inputs_says_so(tmp_path):
+    from quadwbg_ms.eval.report_html import ReportConfig, build_report
+
+    with pytest.raises(FileNotFoundError, match="no evaluation outputs"):
+        build_report(ReportConfig(out=tmp_path / "r", inputs=(tmp_path / "empty",), sample_frame=False))
 
 
 def test_eval_rejects_bad_input(tmp_path):

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import gymnasium as gym
 import pytest
-import quadwbg_ms.tasks.loco5d  # noqa: F401  (registers the task)
 import torch
-from quadwbg_ms.tasks.loco5d import ARM_TARGET_HIGH, ARM_TARGET_LOW, Loco5DConfig, Loco5DRandomization
 
+import quadwbg_ms.tasks.loco5d  # noqa: F401  (registers the task)
 from quadwbg_ms.robot import spec
+from quadwbg_ms.tasks.loco5d import ARM_TARGET_HIGH, ARM_TARGET_LOW, Loco5DConfig, Loco5DRandomization
 
 
 @pytest.fixture(scope="module")

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 from mani_skill.utils.registration import REGISTERED_ENVS
-from quadwbg_ms.tasks import TASK_IDS
 
 from quadwbg_ms.robot import spec
+from quadwbg_ms.tasks import TASK_IDS
 
 WRIST_KEYS = {"rgb", "ir_left", "ir_right", "depth", "segmentation", "segmentation_rgb"}
 
