@@ -96,7 +96,34 @@ def _pickup(cfg: PickupEval) -> None:
     run(cfg.out, cfg.trials_per_object, categories=cfg.categories or None, heights=cfg.heights, seed=cfg.seed)
 
 
+@dataclass
+class ReachEval:
+    """Reachability of the target grasp after high-level step 150 per height (the paper's ablation table)."""
+
+    out: Path = Path("out/eval")
+    """Output folder; writes reach.json."""
+    trials: int = 500
+    """Trials per height and policy on the batched kinematic twin."""
+    maniskill_trials: int = 24
+    """Trials per height and policy on QuadWBG-PickUp-v1 (base_5d); ~3 s each on CPU."""
+    heights: tuple[float, ...] = (0.0, 0.3, 0.75, 1.0)
+    """Support heights of the Cup (floor, box, table, shelf)."""
+    policies: tuple[str, ...] = ("gorm", "vbc")
+    """Shipped planners (assets/checkpoints/planner_<name>)."""
+    seed: int = 0
+    """First seed."""
+
+
+def _reach(cfg: ReachEval) -> None:
+    from quadwbg_ms.eval.reach_eval import run
+
+    if cfg.trials < 1 or cfg.maniskill_trials < 0:
+        raise ValueError(f"--trials must be >= 1 and --maniskill-trials >= 0, got {cfg.trials}, {cfg.maniskill_trials}")
+    run(cfg.out, cfg.trials, tuple(cfg.heights), tuple(cfg.policies), cfg.seed, maniskill_trials=cfg.maniskill_trials)
+
+
 EVALUATIONS = {
+    "reach": (ReachEval, _reach),
     "pickup": (PickupEval, _pickup),
     "workspace": (WorkspaceEval, _workspace),
     "grasp": (_grasp_config(), _grasp),

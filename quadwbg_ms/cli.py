@@ -6,6 +6,7 @@
     quadwbg export --out DIR          rendered dataset export (HDF5 shards, manifest, checksums)
     quadwbg report --out out/report   one page with every evaluation beside the paper
     quadwbg eval <name> ... --out DIR evaluations (``quadwbg eval --help`` lists them)
+    quadwbg train planner ...         PPO on the batched base_5d twin (``--reward gorm|vbc``)
 
 Bad input ends with a one-line ``error: ...`` and exit code 2.
 """
@@ -90,6 +91,20 @@ def _commands() -> dict[str, tuple[type, Callable]]:
     }
 
 
+def _train_planner(cfg) -> None:
+    import shlex
+
+    from quadwbg_ms.rl.train_planner import run_train
+
+    run_train(cfg, command="quadwbg train planner " + " ".join(shlex.quote(a) for a in sys.argv[3:]))
+
+
+def _train_commands() -> dict[str, tuple[type, Callable]]:
+    from quadwbg_ms.rl.train_planner import TrainPlannerConfig
+
+    return {"planner": (TrainPlannerConfig, _train_planner)}
+
+
 def _eval_commands() -> dict[str, tuple[type, Callable]]:
     from quadwbg_ms.eval.registry import EVALUATIONS
 
@@ -123,9 +138,12 @@ def main(argv: list[str] | None = None) -> None:
     try:
         if argv and argv[0] == "eval":
             _dispatch(_eval_commands(), argv[1:], "quadwbg eval")
+        elif argv and argv[0] == "train":
+            _dispatch(_train_commands(), argv[1:], "quadwbg train")
         else:
             commands = _commands()
             commands["eval"] = (type("Eval", (), {"__doc__": "Evaluations: quadwbg eval --help"}), None)
+            commands["train"] = (type("Train", (), {"__doc__": "Training: quadwbg train --help"}), None)
             _dispatch(commands, argv, "quadwbg")
     except (ValueError, FileNotFoundError, PermissionError) as exc:
         raise SystemExit(_error(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)) from None

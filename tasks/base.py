@@ -26,12 +26,12 @@ from mani_skill.utils import sapien_utils
 from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConfig
-from quadwbg_ms.tasks.objects_scene import _check_choice
-from quadwbg_ms.tasks.sensors import D415SensorMixin
 
 from quadwbg_ms.robot import spec
 from quadwbg_ms.robot.agent import B1Z1, B1Z1Base5D
 from quadwbg_ms.robot.d415 import attach_ir_projector, d415_camera_configs, parse_resolution
+from quadwbg_ms.tasks.objects_scene import _check_choice
+from quadwbg_ms.tasks.sensors import D415SensorMixin
 
 SIM_FREQ_HZ = 200
 CONTROL_FREQ_HZ = 50

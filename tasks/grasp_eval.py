@@ -11,12 +11,12 @@ from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SceneConfig, SimConfig
-from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ, SIM_FREQ_HZ
-from quadwbg_ms.tasks.objects_scene import ObjectSceneMixin, _check_choice
-from quadwbg_ms.tasks.sensors import D415SensorMixin
 
 from quadwbg_ms.robot.d415 import attach_ir_projector, d415_camera_configs, parse_resolution
 from quadwbg_ms.robot.floating_gripper import PARKED_QPOS, FloatingGripper
+from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ, SIM_FREQ_HZ
+from quadwbg_ms.tasks.objects_scene import ObjectSceneMixin, _check_choice
+from quadwbg_ms.tasks.sensors import D415SensorMixin
 
 VIEW_DISTANCE_M = (0.45, 0.8)
 VIEW_ELEVATION_RAD = (0.45, 1.15)

@@ -7,7 +7,6 @@ from dataclasses import asdict, dataclass, field
 import sapien
 import torch
 from mani_skill.utils.registration import register_env
-from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ, QuadWBGBaseEnv
 
 from quadwbg_ms.control.commands import sample_commands
 from quadwbg_ms.control.gait import GaitConfig, gait_phase_features, leg_phases
@@ -16,6 +15,7 @@ from quadwbg_ms.control.model_based import heading_frame_velocity, roll_pitch_ya
 from quadwbg_ms.rl import loco_rewards as R
 from quadwbg_ms.robot import spec
 from quadwbg_ms.robot.agent import LEG_KD, LEG_KP
+from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ, QuadWBGBaseEnv
 
 EPISODE_S = 20.0
 ARM_TARGET_LOW = (-1.2, 0.3, -2.0, -0.8, -0.8, -1.2)

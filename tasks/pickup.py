@@ -8,6 +8,7 @@ import sapien
 import torch
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
+
 from quadwbg_ms.tasks.base import LOW_LEVEL_STEPS_PER_HIGH_LEVEL, QuadWBGBaseEnv, _check_choice
 from quadwbg_ms.tasks.objects_scene import ObjectSceneMixin
 

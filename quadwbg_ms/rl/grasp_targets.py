@@ -9,7 +9,8 @@ object at least 0.12 m inside the box's edges). The object frame is its bottom c
 Grasp annotation model (a stand-in for the grasp detector, which the twin cannot run): one
 6-DoF TCP pose per object (x = approach, y = closing, graspnetAPI's gripper axes):
 
-* **top-down** (probability ``top_grasp_prob_by_height``, by the height of the object's base: 1 on the floor, 0.5 on the 0.3 m box, 0.25 on the table, 0 on the 1 m shelf,
+* **top-down** (probability ``top_grasp_prob_by_height``, by the height of the object's base:
+  1 on the floor, 0.5 on the 0.3 m box, 0.25 on the table, 0 on the 1 m shelf,
   because with the default RM a side grasp of a cup on the floor and a top-down grasp on the
   shelf have no feasible base pose at all, measured 97 % and 100 % of 128 each): approach straight down, tilted by up to
   ``top_tilt_max_rad`` about a random horizontal axis, closing axis at a uniform random yaw

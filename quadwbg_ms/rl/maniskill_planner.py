@@ -5,6 +5,7 @@ the 38-D observation of :func:`quadwbg_ms.rl.planner_obs.planner_observation` an
 normalised 5D action. One high-level step holds the command for 8 env (control) steps; the arm
 is commanded to ``spec.ARM_READY_QPOS`` and the gripper open, as the twin assumes.
 
+At reset the arm joints are set to the ready pose (the task's keyframe has the arm folded).
 The target grasp is drawn once per episode from the annotation model of
 :mod:`quadwbg_ms.rl.grasp_targets` on the task's ground-truth object pose (the perception
 stack is not in this loop), stored in the object frame and re-expressed with the object's
@@ -21,8 +22,7 @@ from quadwbg_ms.objects import load_catalog
 from quadwbg_ms.reach.so3 import invert_pose
 from quadwbg_ms.rl.grasp_targets import GraspAnnotationConfig, annotate_grasps
 from quadwbg_ms.rl.planner_obs import planner_observation, target_in_body
-from quadwbg_ms.rl.twin import CONTROL_STEPS_PER_HIGH_LEVEL, NOMINAL_COMMAND, action_from_command, \
-    command_from_action
+from quadwbg_ms.rl.twin import CONTROL_STEPS_PER_HIGH_LEVEL, NOMINAL_COMMAND, action_from_command, command_from_action
 from quadwbg_ms.robot import spec
 
 
@@ -48,6 +48,7 @@ class ManiSkillPlannerEnv:
         self.steps_per_high_level = control_steps_per_high_level
         self._catalog = load_catalog()
         self._joint_idx = self.u.agent.joint_indices(list(spec.LEG_JOINT_NAMES) + list(spec.ARM_JOINT_NAMES)).cpu()
+        self._arm_idx = self.u.agent.joint_indices(list(spec.ARM_JOINT_NAMES)).cpu()
         self._arm = torch.as_tensor(spec.ARM_READY_QPOS, dtype=torch.float32)
         self._grip = torch.tensor([spec.GRIPPER.max_opening_m / 2])
         self.last_action = action_from_command(NOMINAL_COMMAND)[None]
@@ -83,6 +84,9 @@ class ManiSkillPlannerEnv:
     def reset(self, seed: int) -> torch.Tensor:
         """New episode (task reset with ``seed``, grasp drawn with the same seed). Returns obs (1, 38)."""
         self.env.reset(seed=seed)
+        qpos = self.u.agent.robot.get_qpos().clone()  # the arm starts at the ready pose, as in the twin
+        qpos[:, self._arm_idx.to(qpos.device)] = self._arm.to(qpos)
+        self.u.agent.robot.set_qpos(qpos)
         name = self.u.object_instance[0]
         ext = torch.tensor([self._catalog[name]["extents_m"]], dtype=torch.float32)
         gen = torch.Generator().manual_seed(int(seed))

@@ -27,8 +27,14 @@ from quadwbg_ms.rl import planner_rewards as terms
 from quadwbg_ms.rl.grasp_targets import SUPPORT_HEIGHTS_M, GraspAnnotationConfig, PlannerScene, sample_scenes
 from quadwbg_ms.rl.planner_obs import OBS_DIM, planner_observation, target_in_body
 from quadwbg_ms.rl.planner_rewards import GORMRewardWeights, VBCRewardWeights
-from quadwbg_ms.rl.twin import NOMINAL_COMMAND, Base5DTwin, TwinConfig, action_from_command, command_from_action, \
-    ready_tcp_in_body
+from quadwbg_ms.rl.twin import (
+    NOMINAL_COMMAND,
+    Base5DTwin,
+    TwinConfig,
+    action_from_command,
+    command_from_action,
+    ready_tcp_in_body,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -55,6 +61,12 @@ class PlannerEnvConfig:
     """Draw a fresh start heading at each reset (the pool keeps positions and targets)."""
     seed: int = 0
     """Seed of the scene sampler and the resets."""
+    joint_obs_noise_std_rad: float = 0.02
+    """Gaussian noise on the 18 observed joint positions (a robustness margin; in the task the arm
+    holds its ready pose within ~1e-3 rad). Without it the twin's arm and hip joints are constant,
+    rsl-rl's empirical normaliser divides their deviations by its eps (0.01) and a policy trained on
+    the twin breaks on any other joint reading (measured: the first checkpoints, trained without it,
+    stopped 1.4 m short in the ManiSkill task when the arm started folded)."""
     twin: TwinConfig = field(default_factory=TwinConfig)
     annotation: GraspAnnotationConfig = field(default_factory=GraspAnnotationConfig)
     gorm: GORMConfig = field(default_factory=GORMConfig)
@@ -150,8 +162,10 @@ class PlannerTwinEnv:
 
     def observation(self) -> torch.Tensor:
         """Current 38-D observations. Shape: (E, 38)."""
-        return planner_observation(self.twin.base_pose(), self.target_pose, self.twin.joint_positions(),
-                                   self.last_action)
+        q = self.twin.joint_positions()
+        if self.config.joint_obs_noise_std_rad > 0:
+            q = q + self.config.joint_obs_noise_std_rad * torch.randn(q.shape, generator=self.gen)
+        return planner_observation(self.twin.base_pose(), self.target_pose, q, self.last_action)
 
     def reachability(self) -> torch.Tensor:
         """RM reachability of each target grasp from the current trunk pose. Shape: (E,)."""

@@ -54,7 +54,7 @@ class PPOConfig:
 
 @dataclass
 class TrainPlannerConfig:
-    """``quadwbg train planner``: PPO on the twin."""
+    """PPO of the high-level planner on the batched base_5d twin (GORM or VBC rewards)."""
 
     reward: Literal["gorm", "vbc"] = "gorm"
     """Reward set: GORM (paper) or VBC approach/assistant terms (the "w/o GORM" ablation)."""
@@ -201,7 +201,8 @@ def main() -> None:
     import tyro
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    run_train(tyro.cli(TrainPlannerConfig))
+    cmd = "python -m quadwbg_ms.rl.train_planner " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    run_train(tyro.cli(TrainPlannerConfig), command=cmd)
 
 
 if __name__ == "__main__":

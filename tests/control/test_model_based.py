@@ -45,6 +45,7 @@ def test_controller_is_batched_and_resets_per_env():
 @pytest.fixture(scope="module")
 def loco_env():
     import gymnasium as gym
+
     import quadwbg_ms.tasks.loco5d  # noqa: F401
     from quadwbg_ms.tasks.loco5d import Loco5DConfig, Loco5DRandomization
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from quadwbg_ms.perception.synthetic_render import SyntheticRig, look_at, render_view
 from quadwbg_ms.perception.synthetic_trajectory import approach_trajectory, tabletop_scene
 

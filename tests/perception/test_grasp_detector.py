@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from quadwbg_ms.perception import (
     AntipodalGraspDetector,
     EmptyCloudError,

@@ -1,8 +1,9 @@
 """GraspGroup keeps graspnetAPI's (N, 17) layout; sorting, NMS, transforms, TCP conversion."""
 
 import numpy as np
-from quadwbg_ms.perception import GRASP_ARRAY_LEN, GraspGroup, grasps_to_tcp_poses, tcp_poses_to_grasps
 from scipy.spatial.transform import Rotation
+
+from quadwbg_ms.perception import GRASP_ARRAY_LEN, GraspGroup, grasps_to_tcp_poses, tcp_poses_to_grasps
 
 
 def _group(n=5, seed=0):

@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+
 from quadwbg_ms.perception import (
     Annotation,
     EmptyCloudError,

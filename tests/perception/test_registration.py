@@ -1,6 +1,7 @@
 """RGB -> depth-view registration with the known extrinsic."""
 
 import numpy as np
+
 from quadwbg_ms.perception import fill_depth_holes, mask_iou, registration_maps
 from quadwbg_ms.perception.synthetic_trajectory import TARGET_ID
 

@@ -5,6 +5,7 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+
 from quadwbg_ms.perception import InvalidFrameError, StereoConfig, StereoDepth, depth_error_stats
 from quadwbg_ms.perception.synthetic_trajectory import TARGET_ID
 

@@ -1,6 +1,7 @@
 """The analytic ray caster gives the known geometry."""
 
 import numpy as np
+
 from quadwbg_ms.perception.synthetic_render import look_at, render_view
 from quadwbg_ms.perception.synthetic_scene import Scene, cylinder, plane, sphere
 
