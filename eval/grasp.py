@@ -57,11 +57,9 @@ class GraspEvalConfig:
 
 def _step(env, action) -> None:
     """One control step without rendering observations (the grasp execution needs none)."""
-    import torch
+    from quadwbg_ms.tasks.base import step_without_obs
 
-    u = env.unwrapped
-    u._step_action(torch.as_tensor(action, dtype=torch.float32)[None])
-    u._elapsed_steps += 1
+    step_without_obs(env, action)
 
 
 def execute_grasp(env, tcp_world: np.ndarray) -> str:

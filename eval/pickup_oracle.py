@@ -86,9 +86,9 @@ def _support_boxes(u, height_m: float):
 
 def _step(u, legs: torch.Tensor, arm: torch.Tensor, fingers: float) -> None:
     """One env step without rendering observations."""
-    action = torch.cat([legs.float().reshape(-1), arm.float().reshape(-1), torch.tensor([float(fingers)])])
-    u._step_action(action[None])
-    u._elapsed_steps += 1
+    from quadwbg_ms.tasks.base import step_without_obs
+
+    step_without_obs(u, torch.cat([legs.float().reshape(-1), arm.float().reshape(-1), torch.tensor([float(fingers)])]))
 
 
 class OracleTrialRunner:

@@ -12,8 +12,6 @@ import numpy as np
 
 from quadwbg_ms.perception import Frame
 
-_CV_FROM_GL = np.diag([1.0, -1.0, -1.0, 1.0])
-
 
 def world_from_camera_cv(params: dict, camera: str, env_idx: int = 0) -> np.ndarray:
     """4x4 pose of a camera's OpenCV frame (x right, y down, z forward) in the env frame."""
@@ -40,9 +38,7 @@ def frame_from_obs(obs: dict, env_idx: int = 0, world_from_base: np.ndarray | No
     world_from_right = world_from_camera_cv(params, "wrist_ir_right", env_idx)
     base_from_world = np.eye(4) if world_from_base is None else np.linalg.inv(world_from_base)
     baseline = float(np.linalg.norm(world_from_right[:3, 3] - world_from_ir[:3, 3]))
-    depth = None
-    if ideal_depth:
-        depth = wrist["depth"][env_idx, ..., 0].cpu().numpy().astype(np.float32) / 1000.0
+    depth = ideal_depth_m(obs, env_idx) if ideal_depth else None
     return Frame(
         rgb=wrist["rgb"][env_idx].cpu().numpy(),
         ir_left=wrist["ir_left"][env_idx, ..., 0].cpu().numpy(),

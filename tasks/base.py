@@ -39,6 +39,20 @@ LOW_LEVEL_STEPS_PER_HIGH_LEVEL = 8
 ROBOT_MODES = {"legged": B1Z1.uid, "base_5d": B1Z1Base5D.uid}
 
 
+def default_lighting(scene) -> None:
+    """Ambient light plus one unshadowed directional light, shared by every QuadWBG task."""
+    scene.set_ambient_light([0.35, 0.35, 0.35])
+    scene.add_directional_light([0.4, 0.3, -1.0], [0.9, 0.9, 0.9], shadow=False)
+
+
+def step_without_obs(env, action) -> None:
+    """One control step of a ManiSkill env (or its wrapper) without computing observations or
+    rendering sensors, for scripted phases whose observations nobody reads."""
+    u = env.unwrapped
+    u._step_action(torch.as_tensor(action, dtype=torch.float32, device=u.device).reshape(u.action_space.shape))
+    u._elapsed_steps += 1
+
+
 class QuadWBGBaseEnv(D415SensorMixin, BaseEnv):
     """B1 + Z1 on a ground plane with the wrist D415 and a third-person camera rig.
 
@@ -105,8 +119,7 @@ class QuadWBGBaseEnv(D415SensorMixin, BaseEnv):
         """Task-specific actors (objects, supports). Override in subclasses."""
 
     def _load_lighting(self, options: dict):
-        self.scene.set_ambient_light([0.35, 0.35, 0.35])
-        self.scene.add_directional_light([0.4, 0.3, -1.0], [0.9, 0.9, 0.9], shadow=False)
+        default_lighting(self.scene)
 
     # ------------------------------------------------------------------ robot state helpers
 
@@ -141,4 +154,5 @@ class QuadWBGBaseEnv(D415SensorMixin, BaseEnv):
         return obs
 
 
-__all__ = ["CONTROL_FREQ_HZ", "LOW_LEVEL_STEPS_PER_HIGH_LEVEL", "QuadWBGBaseEnv", "ROBOT_MODES", "SIM_FREQ_HZ"]
+__all__ = ["CONTROL_FREQ_HZ", "LOW_LEVEL_STEPS_PER_HIGH_LEVEL", "QuadWBGBaseEnv", "ROBOT_MODES", "SIM_FREQ_HZ",
+           "default_lighting", "step_without_obs"]

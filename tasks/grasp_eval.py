@@ -14,7 +14,7 @@ from mani_skill.utils.structs.types import SceneConfig, SimConfig
 
 from quadwbg_ms.robot.d415 import attach_ir_projector, d415_camera_configs, parse_resolution
 from quadwbg_ms.robot.floating_gripper import PARKED_QPOS, FloatingGripper
-from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ, SIM_FREQ_HZ
+from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ, SIM_FREQ_HZ, default_lighting
 from quadwbg_ms.tasks.objects_scene import ObjectSceneMixin, _check_choice
 from quadwbg_ms.tasks.sensors import D415SensorMixin
 
@@ -99,8 +99,7 @@ class GraspEvalEnv(ObjectSceneMixin, D415SensorMixin, BaseEnv):
         super()._load_agent(options, sapien.Pose())
 
     def _load_lighting(self, options: dict):
-        self.scene.set_ambient_light([0.35, 0.35, 0.35])
-        self.scene.add_directional_light([0.4, 0.3, -1.0], [0.9, 0.9, 0.9], shadow=False)
+        default_lighting(self.scene)
 
     def _load_scene(self, options: dict):
         self.ground = build_ground(self.scene, floor_width=20)

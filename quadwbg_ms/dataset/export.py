@@ -250,10 +250,9 @@ class _Exporter:
 
 def _step_without_obs(u, action: np.ndarray) -> None:
     """One control step with no observation (rendering only happens for exported frames)."""
-    import torch
+    from quadwbg_ms.tasks.base import step_without_obs
 
-    u._step_action(torch.as_tensor(action, dtype=torch.float32)[None])
-    u._elapsed_steps += 1
+    step_without_obs(u, action)
 
 
 def run_export(cfg: ExportConfig) -> dict:

@@ -23,6 +23,7 @@ from mani_skill.agents.registration import register_agent
 
 from quadwbg_ms.paths import robot_urdf_path
 from quadwbg_ms.robot import spec
+from quadwbg_ms.robot.gripper import ParallelGripperMixin
 from quadwbg_ms.robot.legs import leg_qpos_np
 
 LEG_KP, LEG_KD, LEG_FORCE = 600.0, 12.0, 140.0
@@ -54,7 +55,7 @@ LEGGED_JOINT_ORDER = (
 
 
 @register_agent()
-class B1Z1(BaseAgent):
+class B1Z1(ParallelGripperMixin, BaseAgent):
     """Unitree B1 quadruped with a Z1 arm, a 2F-85-sized gripper and a wrist D415 (legged mode)."""
 
     uid = "b1_z1"
@@ -139,15 +140,6 @@ class B1Z1(BaseAgent):
         # z axis of the trunk in the world: third column of the rotation matrix
         up_z = 1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2)
         return (pose.p[:, 2] < min_height_m) | (up_z < np.cos(max_tilt_rad))
-
-    def is_grasping(self, obj, min_force_n: float = 0.5) -> torch.Tensor:
-        """Both finger pads press on ``obj`` with at least ``min_force_n``. Shape: (num_envs,)"""
-        forces = [torch.linalg.norm(self.scene.get_pairwise_contact_forces(self.robot.links_map[name], obj), dim=1)
-                  for name in ("left_finger", "right_finger")]
-        return (forces[0] >= min_force_n) & (forces[1] >= min_force_n)
-
-    def tcp_pose(self):
-        return self.robot.links_map[spec.TCP_LINK].pose
 
 
 BASE5D_JOINT_ORDER = spec.BASE5D_JOINT_NAMES + LEGGED_JOINT_ORDER

@@ -14,6 +14,7 @@ from mani_skill.agents.registration import register_agent
 
 from quadwbg_ms.paths import robot_dir
 from quadwbg_ms.robot import spec
+from quadwbg_ms.robot.gripper import ParallelGripperMixin
 
 VIRTUAL_JOINTS = tuple(f"root_{d}_joint" for d in ("x", "y", "z", "rz", "ry", "rx"))
 PARKED_QPOS = (0.0, 0.0, 2.0, 0.0, 0.0, 0.0)
@@ -37,7 +38,7 @@ def tcp_pose_to_qpos(tcp_pose: torch.Tensor) -> torch.Tensor:
 
 
 @register_agent()
-class FloatingGripper(BaseAgent):
+class FloatingGripper(ParallelGripperMixin, BaseAgent):
     """The 2F-85-sized parallel gripper on virtual joints. Action: 6 virtual joint targets, then
     the finger half-opening (m)."""
 
@@ -67,12 +68,3 @@ class FloatingGripper(BaseAgent):
             spec.GRIPPER.finger_force_n, normalize_action=False,
             mimic={spec.GRIPPER_JOINT_NAMES[1]: {"joint": spec.GRIPPER_JOINT_NAMES[0]}})
         return dict(pd_joint_pos=dict(pose=pose, gripper=fingers))
-
-    def is_grasping(self, obj, min_force_n: float = 0.5) -> torch.Tensor:
-        """Both finger pads press on ``obj`` with at least ``min_force_n``. Shape: (num_envs,)"""
-        forces = [torch.linalg.norm(self.scene.get_pairwise_contact_forces(self.robot.links_map[n], obj), dim=1)
-                  for n in ("left_finger", "right_finger")]
-        return (forces[0] >= min_force_n) & (forces[1] >= min_force_n)
-
-    def tcp_pose(self):
-        return self.robot.links_map[spec.TCP_LINK].pose
