@@ -145,6 +145,9 @@ class Loco5DEnv(QuadWBGBaseEnv):
             self.reset_robot(env_idx, torch.rand(b, 2) - 0.5, (torch.rand(b) * 2 - 1) * torch.pi)
             if not hasattr(self, "command"):
                 self._allocate_buffers()
+            # step-time draws (command resampling, arm goals, sensor noise) come from this generator, seeded
+            # from the episode seed, so an episode does not depend on what else used torch's global RNG.
+            self._step_rng.manual_seed(int(torch.randint(2**62, (1,), device="cpu")))
             self.command[env_idx] = sample_commands(b, device=self.device)
             self.gait_phase[env_idx] = 0.0
             stand = self.agent.keyframe_qpos("stand").to(self.device)
@@ -168,6 +171,7 @@ class Loco5DEnv(QuadWBGBaseEnv):
         self._obs_idx = torch.cat([self._leg_idx, self._arm_idx])
         self._default_q = self.agent.keyframe_qpos("stand").to(self.device)[self._obs_idx]
         self.command = torch.zeros(n, 5)
+        self._step_rng = torch.Generator(device="cpu")
         self.gait_phase = torch.zeros(n)
         self._gait_offsets = torch.tensor(self.cfg.gait.offsets)
         self.last_leg_action, self.prev_leg_action, self.prev2_leg_action = (torch.zeros(n, 12) for _ in range(3))
@@ -193,6 +197,10 @@ class Loco5DEnv(QuadWBGBaseEnv):
                 action[:, 18] = spec.GRIPPER.max_opening_m / 2
         return super()._step_action(action)
 
+    def _uniform(self, *shape: int) -> torch.Tensor:
+        """U(0, 1) draws from the episode-seeded step generator, on the env's device."""
+        return torch.rand(*shape, generator=self._step_rng).to(self.device)
+
     def arm_target(self) -> torch.Tensor:
         """Current arm joint target on the straight joint-space move. Shape: (N, 6)"""
         s = (self.arm_t / self.arm_duration).clamp(0, 1)[:, None]
@@ -206,16 +214,18 @@ class Loco5DEnv(QuadWBGBaseEnv):
             steps = self.elapsed_steps + 1  # counted after this hook
             every = int(round(self.cfg.command_resample_s * CONTROL_FREQ_HZ))
             resample = (steps % every) == 0
-            self.command = torch.where(resample[:, None], sample_commands(n, device=self.device), self.command)
+            if bool(resample.any()):
+                fresh = sample_commands(n, generator=self._step_rng, device=self.device)
+                self.command = torch.where(resample[:, None], fresh, self.command)
             self.arm_t = self.arm_t + dt
             done = self.arm_t >= self.arm_duration
             if self.cfg.arm_motion and bool(done.any()):
                 low, high = torch.tensor(ARM_TARGET_LOW), torch.tensor(ARM_TARGET_HIGH)
-                goal = low + (high - low) * torch.rand(n, 6)
+                goal = low + (high - low) * self._uniform(n, 6)
                 lo, hi = self.cfg.arm_move_s
                 self.arm_start = torch.where(done[:, None], self.arm_goal, self.arm_start)
                 self.arm_goal = torch.where(done[:, None], goal, self.arm_goal)
-                self.arm_duration = torch.where(done, lo + (hi - lo) * torch.rand(n), self.arm_duration)
+                self.arm_duration = torch.where(done, lo + (hi - lo) * self._uniform(n), self.arm_duration)
                 self.arm_t = torch.where(done, torch.zeros(n), self.arm_t)
             self._sensor_history = torch.cat([self._sensor_frame()[None], self._sensor_history[:-1]], dim=0)
 
@@ -242,7 +252,7 @@ class Loco5DEnv(QuadWBGBaseEnv):
         if noise and dr.enabled:
             scale = torch.tensor([dr.gravity_noise] * 3 + [dr.ang_vel_noise_rad_s] * 3 + [dr.joint_pos_noise_rad] * 18
                                  + [dr.joint_vel_noise_rad_s] * 18, device=self.device)
-            frame = frame + (2 * torch.rand_like(frame) - 1) * scale
+            frame = frame + (2 * self._uniform(*frame.shape) - 1) * scale
         phase = gait_phase_features(self.gait_phase, self._gait_offsets.to(self.device), self.cfg.gait.duty)
         default_legs = self._default_q[:12]
         return torch.cat([self.command, frame, self.last_leg_action - default_legs, phase], dim=1)
