@@ -183,13 +183,13 @@ class OracleTrialRunner:
         try:
             frame = frame_from_obs(obs, world_from_base=base[0].numpy())
             self.perception.reset(frame, Annotation.from_mask(target_mask(obs, actor_id, "rgb")))
-            self._frame_T = frame.T_base_from_cam
+            self._remember(frame, base)
         except PerceptionError as exc:
             return dict(record, outcome=GraspFailure.NO_GRASP.label, reason=f"{type(exc).__name__}: {exc}")
         candidates, visible = None, 0
         frames = 0
         for _ in range(self.cfg.tracking_high_level_steps):
-            grasps_world, target_world = self._grasps_world(base)
+            grasps_world, target_world = self._grasps_world()
             if grasps_world is not None:
                 candidates = grasps_world
                 body = torch.linalg.inv(base) @ grasps_world
@@ -216,8 +216,9 @@ class OracleTrialRunner:
             try:
                 frame = frame_from_obs(obs, world_from_base=base[0].numpy())
                 self.perception.step(frame)
-                self._frame_T = frame.T_base_from_cam
+                self._remember(frame, base)
             except PerceptionError as exc:
+                self._fresh = False
                 logger.info("perception step failed: %s", exc)
         record.update(tracking_frames=frames, target_visible_frames=visible)
         if candidates is None:
@@ -226,15 +227,20 @@ class OracleTrialRunner:
             return dict(record, outcome=GraspFailure.UNREACHABLE.label, seconds=time.perf_counter() - t0)
         return self._grasp(u, record, candidates, base, supports, arm_idx, t0)
 
-    def _grasps_world(self, base: torch.Tensor):
-        """Detected grasps (TCP poses, world; best first) and the target centroid (world), or Nones."""
+    def _remember(self, frame, base: torch.Tensor) -> None:
+        """The camera and body poses of the frame the perception just processed."""
+        self._frame_T, self._frame_base, self._fresh = frame.T_base_from_cam, base.clone(), True
+
+    def _grasps_world(self):
+        """Detected grasps (TCP poses, world; best first) and the target centroid (world) of the last
+        processed frame, or Nones (also when the last perception step failed)."""
         from quadwbg_ms.perception import grasps_to_tcp_poses
         from quadwbg_ms.robot import spec
 
         out = self.perception.last_output
-        if out is None or len(out.object_points) == 0:
+        if out is None or len(out.object_points) == 0 or not self._fresh:
             return None, None
-        frame_T = self._frame_T
+        frame_T, base = self._frame_T, self._frame_base
         pts = out.object_points.mean(0)
         target_world = base[0] @ torch.as_tensor(frame_T @ np.append(pts, 1.0), dtype=DT)
         g = out.grasps[: self.cfg.max_candidates]
@@ -244,7 +250,11 @@ class OracleTrialRunner:
                  for i in range(len(g))]
         return base[0] @ torch.as_tensor(np.stack(poses), dtype=DT), target_world[:3]
 
-    def _grasp(self, u, record, candidates, base, supports, arm_idx, t0) -> dict:
+    def _send(self, u, arm: torch.Tensor, fingers: float) -> None:
+        """One env step of the grasping phase: legs held at the placement, arm and fingers as given."""
+        _step(u, self.legs, arm, fingers)
+
+    def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None) -> dict:
         from quadwbg_ms.control.manipulation import GraspFailure, Stage
 
         plan = self.planner.plan(self.q_cmd, candidates[None], base, supports)
@@ -256,12 +266,12 @@ class OracleTrialRunner:
         ex = self._executor_cls(self.planner, 1)
         ex.start(torch.ones(1, dtype=torch.bool), candidates[plan.index][None][0], self.q_cmd, plan.q_pre, supports)
         success = False
-        for _ in range(self.cfg.max_grasp_steps):
+        for _ in range(self.cfg.max_grasp_steps if max_steps is None else max_steps):
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
             q_meas = u.agent.robot.get_qpos()[:, arm_idx].to(DT)
             grasping = u.agent.is_grasping(u.object).cpu()
             arm, fingers = ex.step(q_meas, base, grasping)
-            _step(u, self.legs, arm[0], float(fingers[0]))
+            self._send(u, arm[0], float(fingers[0]))
             info = u.evaluate()
             success |= bool(info["success"][0])
             if int(ex.stage[0]) in (int(Stage.DONE), int(Stage.FAILED)):

@@ -72,28 +72,40 @@ def _grasp_config():
 
 @dataclass
 class PickupEval:
-    """Whole-body pick-up with perception in the loop (``--planner oracle``: GORM-optimal base)."""
+    """Whole-body pick-up with perception in the loop: a shipped planner (gorm, vbc) or an oracle base."""
 
     planner: str = "oracle"
-    """Base placement / planner: oracle (GORM nearest candidate, body standing)."""
+    """oracle (GORM nearest base, body standing, no planner), gorm (GORM-reward planner) or vbc
+    (VBC-reward planner, the paper's 'w/o GORM')."""
+    baselines: bool = True
+    """With --planner gorm: also run the vbc planner in the same run (same seeds)."""
     trials_per_object: int = 3
-    """Trials per category and height (instances cycle within a category)."""
+    """Trials per planner, category and height (instances cycle within a category)."""
     out: Path = Path("out/eval")
-    """Output folder; writes pickup_oracle.json and the resumable pickup_oracle_trials.jsonl."""
+    """Output folder; writes pickup.json / pickup_oracle.json and the resumable *_trials.jsonl."""
     categories: tuple[str, ...] = ()
     """Categories (default: all 7)."""
     heights: tuple[float, ...] = (0.0, 0.75)
     """Support heights (0 floor, 0.3 box, 0.75 table, 1.0 shelf)."""
     seed: int = 0
     """First seed; trial k uses seed + k."""
+    workers: int = 1
+    """Processes for the planner runs (one env each; 2 on this 2-core machine)."""
 
 
 def _pickup(cfg: PickupEval) -> None:
-    if cfg.planner != "oracle":
-        raise ValueError(f"--planner {cfg.planner!r} is not available yet; valid: 'oracle'")
-    from quadwbg_ms.eval.pickup_oracle import run
+    if cfg.planner == "oracle":
+        from quadwbg_ms.eval.pickup_oracle import run
 
-    run(cfg.out, cfg.trials_per_object, categories=cfg.categories or None, heights=cfg.heights, seed=cfg.seed)
+        run(cfg.out, cfg.trials_per_object, categories=cfg.categories or None, heights=cfg.heights, seed=cfg.seed)
+        return
+    from quadwbg_ms.eval.pickup_planner import PLANNERS, run
+
+    if cfg.planner not in PLANNERS:
+        raise ValueError(f"unknown --planner {cfg.planner!r}; valid: 'oracle', 'gorm', 'vbc'")
+    planners = ("gorm", "vbc") if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
+    run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
+        seed=cfg.seed, workers=cfg.workers)
 
 
 @dataclass

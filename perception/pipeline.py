@@ -20,7 +20,7 @@ import numpy as np
 
 from .annotation import Annotation, AnnotationSegmenter
 from .camera import backproject_depth
-from .errors import EmptyMaskError, NotInitialisedError, TargetOutOfViewError
+from .errors import EmptyCloudError, EmptyMaskError, NotInitialisedError, TargetOutOfViewError
 from .frame import Frame
 from .grasp_detector import AntipodalGraspDetector, GraspDetectorConfig
 from .grasp_group import GraspGroup
@@ -54,7 +54,7 @@ class PerceptionConfig:
     scene_margin_m: float = 0.15
     """Scene points are gathered in the image region this far around the target."""
     detect_grasps: bool = True
-    """Run the grasp detector (False: masks and depth only)."""
+    """Run the grasp detector (False: masks, depth and the target cloud only)."""
     object_id: int = 0
     """Written into the grasps' ``object_id`` column."""
     use_gravity: bool = True
@@ -184,7 +184,12 @@ class Perception:
         grasps = GraspGroup()
         obj = np.zeros((0, 3))
         t0 = time.perf_counter()
-        if c.detect_grasps:
+        if not c.detect_grasps:  # the target cloud still comes out (its centroid steers a tracking arm)
+            try:
+                obj = masked_cloud(depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
+            except EmptyCloudError:
+                pass
+        else:
             obj = masked_cloud(depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
             scene = backproject_depth(depth, frame.K_ir, self._scene_region(mask, obj, frame.K_ir))
             down = frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, -1.0]) if c.use_gravity else None

@@ -7,6 +7,7 @@
     quadwbg report --out out/report   one page with every evaluation beside the paper
     quadwbg eval <name> ... --out DIR evaluations (``quadwbg eval --help`` lists them)
     quadwbg train planner ...         PPO on the batched base_5d twin (``--reward gorm|vbc``)
+    quadwbg train loco ...            5D locomotion: PPO teacher / GRU student (``--stage teacher|student``)
 
 Bad input ends with a one-line ``error: ...`` and exit code 2.
 """
@@ -99,10 +100,19 @@ def _train_planner(cfg) -> None:
     run_train(cfg, command="quadwbg train planner " + " ".join(shlex.quote(a) for a in sys.argv[3:]))
 
 
+def _train_loco(cfg) -> None:
+    import shlex
+
+    from quadwbg_ms.rl.train_loco import run_train
+
+    run_train(cfg, command="quadwbg train loco " + " ".join(shlex.quote(a) for a in sys.argv[3:]))
+
+
 def _train_commands() -> dict[str, tuple[type, Callable]]:
+    from quadwbg_ms.rl.train_loco import TrainLocoConfig
     from quadwbg_ms.rl.train_planner import TrainPlannerConfig
 
-    return {"planner": (TrainPlannerConfig, _train_planner)}
+    return {"planner": (TrainPlannerConfig, _train_planner), "loco": (TrainLocoConfig, _train_loco)}
 
 
 def _eval_commands() -> dict[str, tuple[type, Callable]]:

@@ -5,6 +5,8 @@ Jacobian ``J`` of :meth:`ArmChain.jacobian`::
 
     dq = J^T (J J^T + lambda I)^{-1} e,     q <- clip(q + step * dq, lower, upper)
 
+(with the rotation rows of ``e`` and ``J`` scaled by ``rotation_weight``).
+
 Problems that converge leave the active set, so later iterations only pay for the rest.
 """
 
@@ -35,6 +37,9 @@ class IKConfig:
     """Rotation tolerance of a solution (rad)."""
     compact_every: int = 5
     """Drop converged problems from the active set every this many iterations."""
+    rotation_weight: float = 1.0
+    """Weight of the rotation rows in the step (< 1: position first, the orientation may give way
+    up to ``rot_tol_rad``; e.g. a lift that tilts the hand where the upright pose is out of reach)."""
 
 
 @dataclass
@@ -99,6 +104,10 @@ def solve_ik_batch(chain: ArmChain, target: torch.Tensor, q_init: torch.Tensor,
             err, jac = err[keep], jac[keep]
             if last or active.numel() == 0:
                 break
+        if config.rotation_weight != 1.0:
+            w = torch.ones(6, dtype=q.dtype, device=q.device)
+            w[3:] = config.rotation_weight
+            err, jac = err * w, jac * w[:, None]
         rhs = torch.linalg.solve(jac @ jac.transpose(1, 2) + eye, err[..., None])
         dq = (jac.transpose(1, 2) @ rhs).squeeze(-1)
         scale = (config.max_step_rad / dq.abs().amax(-1).clamp_min(1e-12)).clamp(max=1.0)

@@ -144,6 +144,7 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
     t1 = time.perf_counter()
     for it in range(cfg.iterations):
         env.clear()
+        runner.current_learning_iteration = it  # learn(1) per call would otherwise restart at 0 (model.pt's iter)
         runner.learn(1, init_at_random_ep_len=(it == 0))
         n_done = sum(n for _, n in env.reach)
         reach = sum(r * n for r, n in env.reach) / n_done if n_done else float("nan")

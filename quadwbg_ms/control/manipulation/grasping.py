@@ -4,13 +4,14 @@ The grasp pose is held in the world (from the last detection before the switch);
 step it is re-expressed in the body frame with the current body pose, so the trajectory adapts
 to the body's small motions while it stands. Stages per env:
 
-``APPROACH``  joint-space interpolation towards the pre-grasp IK solution (re-solved each step,
-              warm-started), joint steps capped at ``max_joint_speed_rad_s``;
+``APPROACH``  straight joint-space line towards the pre-grasp IK solution (re-solved each step,
+              warm-started; the line the planner checked), fastest joint at ``max_joint_speed_rad_s``;
 ``DESCEND``   the TCP target slides along the approach axis from the pre-grasp to the grasp at
               ``descend_speed_m_s`` (IK each step);
 ``CLOSE``     gripper closed for ``close_steps``, holding the grasp pose; then ``held_after_close``
               is recorded (both pads in contact);
-``LIFT``      the target rises world-up at ``lift_speed_m_s`` up to ``lift_m``, as far as IK solves;
+``LIFT``      the target rises world-up at ``lift_speed_m_s`` up to ``lift_m``, as far as IK solves
+              (upright while IK solves it, else position first: the hand tilts, the planner's ``lift_ik``);
 ``HOLD``      stays at the lifted pose (``done`` after ``hold_steps``).
 
 Every commanded configuration is checked against the body and the supports; a hit stops the
@@ -29,8 +30,9 @@ from quadwbg_ms.control.manipulation.planning import (
     GraspPlanner,
     lifted,
     offset_along_approach,
+    solve_with_fallback,
 )
-from quadwbg_ms.reach.ik import IKConfig, solve_ik_batch
+from quadwbg_ms.reach.ik import IKConfig
 from quadwbg_ms.reach.so3 import invert_pose
 from quadwbg_ms.reach.supports import SupportBoxes
 from quadwbg_ms.robot import spec
@@ -175,17 +177,22 @@ class GraspExecutor:
         self.steps_in_stage += act.long()
         if bool(act.any()):
             target = self._targets(base_world)
-            res = solve_ik_batch(self.planner.chain, target[act], self.q_goal[act], c.ik)
             solved = torch.zeros_like(act)
-            solved[act] = res.success
             goal = self.q_goal.clone()
-            goal[act] = res.qpos
+            lifting = st >= int(Stage.LIFT)
+            for mask, fallback in ((act & ~lifting, None), (act & lifting, self.planner.config.lift_ik)):
+                if bool(mask.any()):
+                    res = solve_with_fallback(self.planner.chain, target[mask], self.q_goal[mask], c.ik, fallback)
+                    solved[mask] = res.success
+                    goal[mask] = res.qpos
             # an unsolved lift/hold step keeps the previous goal (the lift stops where IK stops solving)
             keep = act & ~solved & (st >= int(Stage.LIFT))
             goal[keep] = self.q_goal[keep]
             self.q_goal = goal
-            step = (self.q_goal - self.q_cmd).clamp(-c.max_joint_speed_rad_s * c.control_dt_s,
-                                                    c.max_joint_speed_rad_s * c.control_dt_s)
+            # one scale for all joints: the approach follows the straight joint-space line the planner checked
+            delta = self.q_goal - self.q_cmd
+            cap = c.max_joint_speed_rad_s * c.control_dt_s
+            step = delta * (cap / delta.abs().amax(-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
             approach = act & (st == int(Stage.APPROACH))
             self.q_cmd[approach] = self.q_cmd[approach] + step[approach]
             direct = act & (st != int(Stage.APPROACH))

@@ -5,7 +5,8 @@ pose ``B``, the body-frame waypoints are
 
 * pre-grasp ``P = B^-1 G T_x(-pre_grasp_m)`` (backed off along the approach),
 * approach line: ``approach_waypoints`` poses from ``P`` to ``B^-1 G``,
-* lift line: ``lift_waypoints`` poses from ``B^-1 G`` to ``B^-1 T_z(lift_m) G`` (world up).
+* lift line: ``lift_waypoints`` poses from ``B^-1 G`` to ``B^-1 T_z(lift_m) G`` (world up),
+  upright where IK solves it, else position-first (the hand tilts, :attr:`PlannerConfig.lift_ik`).
 
 ``P`` is solved by batched DLS IK (:func:`quadwbg_ms.reach.solve_ik_batch`) from several seeds
 (the current arm, the ready pose, fixed spreads), then each line is followed by IK warm-started
@@ -85,6 +86,12 @@ class PlannerConfig:
     """IK of the pre-grasp."""
     line_ik: IKConfig = field(default_factory=lambda: IKConfig(max_iters=25, pos_tol_m=3e-3, rot_tol_rad=3e-2))
     """IK of each waypoint on the lines, warm-started from the previous one."""
+    lift_ik: IKConfig = field(default_factory=lambda: IKConfig(max_iters=40, pos_tol_m=5e-3, rot_tol_rad=1.6,
+                                                               rotation_weight=0.02))
+    """Fallback IK of the lift line where the upright pose fails: position first, the held object
+    may tilt up to 1.6 rad. A top-down grasp
+    on a 0.75 m table lifted 0.4 m with the hand kept upright is out of the Z1's reach from a
+    standing body; tilted, it is not."""
     max_waypoint_jump_rad: float = 0.5
     """Largest joint change between consecutive line waypoints (larger = branch switch)."""
     support_margin_m: float = 0.0
@@ -105,6 +112,18 @@ class GraspPlan:
     """Arm joints of the grasp of the chosen candidate. Shape: (N, 6)."""
     candidate_failure: torch.Tensor
     """Reason per candidate (NONE = feasible). Shape: (N, K) long."""
+
+
+def solve_with_fallback(chain: ArmChain, target: torch.Tensor, q_init: torch.Tensor, ik: IKConfig,
+                        fallback: IKConfig | None = None):
+    """:func:`solve_ik_batch` with ``ik``; the problems it fails are solved again with ``fallback``."""
+    res = solve_ik_batch(chain, target, q_init, ik)
+    if fallback is not None and not bool(res.success.all()):
+        bad = ~res.success
+        again = solve_ik_batch(chain, target[bad], q_init[bad], fallback)
+        for name in ("qpos", "success", "position_error_m", "rotation_error_rad"):
+            getattr(res, name)[bad] = getattr(again, name)
+    return res
 
 
 def with_floor(supports: SupportBoxes | None, num_envs: int, floor_z_m: float = 0.0,
@@ -172,14 +191,15 @@ class GraspPlanner:
         sup = SupportBoxes(supports.pose.to(world), supports.half_extents_m.to(world), supports.valid)
         return body_hit | spheres_hit_boxes(world, self.collision.sphere_radii, sup, self.config.support_margin_m)
 
-    def _follow_line(self, poses: torch.Tensor, q0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """IK along waypoints, warm-started.
+    def _follow_line(self, poses: torch.Tensor, q0: torch.Tensor, fallback: IKConfig | None = None
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """IK along waypoints, warm-started; where ``line_ik`` fails, ``fallback`` (if given) is tried.
 
         Shape: (M, W, 4, 4), (M, 6) -> (M, W, 6), (M, W) bool (all waypoints up to this one solved).
         """
         qs, oks, ok, q = [], [], torch.ones(q0.shape[0], dtype=torch.bool), q0
         for w in range(poses.shape[1]):  # loop over the few waypoints of a line
-            res = solve_ik_batch(self.chain, poses[:, w], q, self.config.line_ik)
+            res = solve_with_fallback(self.chain, poses[:, w], q, self.config.line_ik, fallback)
             ok &= res.success & ((res.qpos - q).abs().amax(-1) <= self.config.max_waypoint_jump_rad)
             q = res.qpos
             qs.append(q)
@@ -223,7 +243,7 @@ class GraspPlanner:
         ei, ki, si = (ik_ok & ~collide & valid[:, :, None]).nonzero(as_tuple=True)
         if ei.numel():
             q_line, ok_a = self._follow_line(line[ei, ki], q_pre[ei, ki, si])
-            _, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1])
+            _, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1], c.lift_ik)  # upright, else tilted
             need = int(torch.searchsorted(lift_h, torch.tensor(c.min_lift_m, dtype=dt)).clamp(max=len(lift_h) - 1))
             ok_a, ok_l = ok_a[:, -1], ok_l[:, need]
             hit = self.in_collision(q_line, base_world[ei], _rows(supports, ei)).any(-1)

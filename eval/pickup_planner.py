@@ -1,0 +1,355 @@
+"""``quadwbg eval pickup --planner gorm|vbc``: the paper's mobile pick-up, perception in the loop.
+
+Per trial (``QuadWBG-PickUp-v1``, ``base_5d`` mode: the body follows the 5D command through the
+lag/noise fitted to the model-based legged controller, see ``quadwbg_ms.control.base5d_fitted``):
+
+1. reset with the trial's seed: robot and object at random poses, 1.5-3 m apart;
+2. the arm is posed looking at the object (the stand-in for the operator pointing the camera at
+   it) and the first frame is annotated with the ground-truth mask (the paper's one human
+   annotation); from then on only the wrist renders are used: IR-stereo depth, tracked mask,
+   detected grasps;
+3. every high-level step (8 env steps, 6.25 Hz): the planner policy reads the 38-D observation
+   with the **detected** grasp as target (best grasp; before the first grasp, a top-down pose at
+   the tracked target's centroid), outputs the 5D command; the arm's look-at controller keeps the
+   camera on the target centroid; a new frame is rendered and tracked, and grasps are detected
+   once the target is within ``detect_within_m`` of the camera. The observation's arm joints are
+   the ready pose's: the shipped planners were trained (on the twin) with the arm held there, and
+   the look-at arm poses are outside what they saw (measured: the GORM planner walks away).
+   Frames are rendered and tracked ``frames_per_high_level_step`` times per step;
+4. the RM switch (:class:`~quadwbg_ms.control.manipulation.PhaseSwitch`) on the most reachable
+   detected grasp; when it latches, the command's velocities are zeroed (posture held) and the
+   grasping phase of the oracle evaluation runs (plan over the detected grasps, pre-grasp ->
+   grasp -> close -> lift) in the env steps left;
+5. success = the task's success within 150 high-level steps (1,200 env steps) in all.
+
+Planners: ``gorm`` (GORM reward, the paper's method) and ``vbc`` (VBC's approach/assistant
+rewards: the paper's "w/o GORM" baseline), the shipped checkpoints
+``assets/checkpoints/planner_<name>``. VBC's end-to-end visuomotor baseline is not reproduced.
+Trials append to ``DIR/pickup_trials.jsonl`` (keyed by planner, category, height, trial); a
+rerun with the same ``DIR`` skips finished ones.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from quadwbg_ms.eval.pickup_oracle import DT, OracleTrialRunner, PickupOracleConfig, _pose_from_raw, _support_boxes
+from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
+
+logger = logging.getLogger(__name__)
+
+PLANNERS = ("gorm", "vbc")
+REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slipped", "fallen", "lost_target")
+
+
+@dataclass
+class PickupPlannerConfig(PickupOracleConfig):
+    """Settings of the planner-driven pick-up evaluation (the oracle's, plus the episode)."""
+
+    high_level_steps: int = 150
+    """Episode length in high-level steps (8 env steps each), the paper's 150."""
+    detect_within_m: float = 1.6
+    """Run the grasp detector once the tracked target is this close to the camera (m)."""
+    frames_per_high_level_step: int = 2
+    """Wrist frames rendered and tracked per high-level step (1, 2, 4 or 8; the tracker needs small
+    motion between frames: at 1 (6.25 Hz) the first fast posture change loses the target)."""
+    lost_after_frames: int = 15
+    """High-level steps in a row with an empty tracked mask before the trial ends as ``lost_target``."""
+
+
+def top_down_target(centre_world: torch.Tensor, base_world: torch.Tensor) -> torch.Tensor:
+    """A top-down TCP pose at a point, jaw axis across the line from the body (world). Shape: (4, 4)."""
+    x = torch.tensor([0.0, 0.0, -1.0], dtype=DT)
+    d = centre_world[:2].to(DT) - base_world[:2, 3].to(DT)
+    d = d / d.norm().clamp_min(1e-9)
+    y = torch.tensor([-float(d[1]), float(d[0]), 0.0], dtype=DT)
+    pose = torch.eye(4, dtype=DT)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, y, torch.linalg.cross(x, y)
+    pose[:3, 3] = centre_world.to(DT)
+    return pose
+
+
+class PlannerTrialRunner(OracleTrialRunner):
+    """A trial driven by a shipped planner policy (one process; RMs, kinematics and perception built once)."""
+
+    def __init__(self, cfg: PickupPlannerConfig, planner: str, checkpoints: Path):
+        from dataclasses import replace
+
+        from quadwbg_ms.rl.train_planner import load_policy
+
+        super().__init__(cfg)
+        self.cfg: PickupPlannerConfig = cfg
+        self.planner_name = planner
+        self.policy = load_policy(checkpoints / f"planner_{planner}")
+        self._detect_on = self.perception.config
+        self._detect_off = replace(self.perception.config, detect_grasps=False)
+        self._command = None
+
+    def _send(self, u, arm: torch.Tensor, fingers: float) -> None:
+        """One env step with the held (gated) command, the arm and the fingers."""
+        from quadwbg_ms.tasks.base import step_without_obs
+
+        step_without_obs(u, torch.cat([self._command.float().reshape(5), arm.float().reshape(6),
+                                       torch.tensor([float(fingers)])]))
+
+    def _perceive(self, u, obs, base) -> None:
+        from quadwbg_ms.perception import PerceptionError
+        from quadwbg_ms.perception_io import frame_from_obs
+
+        try:
+            frame = frame_from_obs(obs, world_from_base=base[0].numpy())
+            self.perception.step(frame)
+            self._remember(frame, base)
+        except PerceptionError as exc:
+            self._fresh = False
+            logger.info("perception step failed: %s", exc)
+
+    def run_trial(self, env, seed: int, height_m: float) -> dict:
+        from quadwbg_ms.control.manipulation import GraspFailure, with_floor
+        from quadwbg_ms.perception import Annotation, PerceptionError
+        from quadwbg_ms.perception_io import frame_from_obs, target_mask
+        from quadwbg_ms.reach.so3 import invert_pose
+        from quadwbg_ms.rl.planner_obs import planner_observation
+        from quadwbg_ms.rl.twin import NOMINAL_COMMAND, action_from_command, command_from_action
+        from quadwbg_ms.robot import spec
+
+        c = self.cfg
+        t0 = time.perf_counter()
+        env.reset(seed=seed)
+        u = env.unwrapped
+        record = dict(seed=seed, object=u.object_instance[0], height_m=height_m, planner=self.planner_name)
+        arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
+        joint_idx = u.agent.joint_indices(list(spec.LEG_JOINT_NAMES) + list(spec.ARM_JOINT_NAMES))
+        open_m = spec.GRIPPER.max_opening_m / 2
+        ready_arm = torch.as_tensor(spec.ARM_READY_QPOS, dtype=torch.float32)
+        actor_id = int(u.object._objs[0].per_scene_id)
+        # the camera starts on the object (the operator's annotation view)
+        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        centre = u.object_centre().cpu().to(DT)
+        centre_body = (invert_pose(base) @ torch.cat([centre, torch.ones(1, 1, dtype=DT)], 1)[:, :, None])[:, :3, 0]
+        self.q_cmd = self.tracker.converge(torch.as_tensor(spec.ARM_READY_QPOS, dtype=DT)[None], centre_body,
+                                           steps=400).qpos
+        qpos = u.agent.robot.get_qpos().clone()
+        qpos[0, arm_idx] = self.q_cmd[0].float()
+        u.agent.robot.set_qpos(qpos)
+        self._command = NOMINAL_COMMAND.clone()
+        for _ in range(c.settle_steps):
+            self._send(u, self.q_cmd[0], open_m)
+        env_steps = c.settle_steps
+        budget = c.high_level_steps * 8 + c.settle_steps
+        obs = u.get_obs()
+        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        self.perception.config = self._detect_off
+        try:
+            frame = frame_from_obs(obs, world_from_base=base[0].numpy())
+            self.perception.reset(frame, Annotation.from_mask(target_mask(obs, actor_id, "rgb")))
+            self._remember(frame, base)
+        except PerceptionError as exc:
+            return dict(record, outcome="lost_target", reason=f"{type(exc).__name__}: {exc}")
+        supports = with_floor(_support_boxes(u, height_m), 1)
+        switch = self._switch_cls(1, self.rm, self.switch_config)
+        last_action = action_from_command(NOMINAL_COMMAND)[None]
+        target, target_centre, candidates = None, None, None
+        detected_steps, lost, steps_run = 0, 0, 0
+        while steps_run < c.high_level_steps:
+            steps_run += 1
+            grasps_world, centre_world = self._grasps_world()
+            lost = 0 if centre_world is not None else lost + 1
+            if lost >= c.lost_after_frames:
+                break
+            if centre_world is not None:
+                target_centre = centre_world
+            if grasps_world is not None:
+                detected_steps += 1
+                body = invert_pose(base) @ grasps_world
+                reach = self.rm.reachability(body).to(DT)
+                best = int(reach.argmax())
+                target = grasps_world[best]
+                record["reachability"] = float(reach[best])
+                if bool(switch.update(body[best:best + 1])[0]):
+                    ok = reach >= self.switch_config.reachability_threshold
+                    candidates = grasps_world[torch.cat([torch.nonzero(ok)[:, 0], torch.nonzero(~ok)[:, 0]])]
+                    break
+            elif detected_steps == 0 and target_centre is not None:
+                target = top_down_target(target_centre, base[0])  # until the first grasp is detected
+            if target is None:  # nothing tracked yet: stand still
+                self._command = switch.gate_command(NOMINAL_COMMAND[None])[0]
+            else:
+                joints = u.agent.robot.get_qpos().cpu()[:, joint_idx].float()
+                joints[:, 12:] = ready_arm  # the shipped planners were trained with the arm at the ready pose
+                action = self.policy(planner_observation(base.float(), target[None].float(), joints, last_action))
+                action = action.detach().clamp(-1.0, 1.0)
+                self._command = switch.gate_command(command_from_action(action))[0]
+                last_action = action
+            every = 8 // c.frames_per_high_level_step
+            for j in range(8):
+                base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+                if target_centre is not None:
+                    inv = torch.linalg.inv(base)
+                    tgt = (inv[:, :3, :3] @ target_centre[None, :, None])[:, :, 0] + inv[:, :3, 3]
+                    self.q_cmd = self.tracker.step(self.q_cmd, tgt).qpos
+                self._send(u, self.q_cmd[0], open_m)
+                if (j + 1) % every == 0:  # a frame: tracked every time, grasps on the step's last one when near
+                    obs = u.get_obs()
+                    base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+                    near = target_centre is not None and float(
+                        (target_centre - base[0, :3, 3]).norm()) < c.detect_within_m + 0.6  # camera ~0.6 m ahead
+                    self.perception.config = self._detect_on if near and j == 7 else self._detect_off
+                    self._perceive(u, obs, base)
+                    if self._fresh and j < 7:
+                        _, centre_now = self._grasps_world()
+                        target_centre = centre_now if centre_now is not None else target_centre
+            env_steps += 8
+        record.update(high_level_steps=steps_run, detected_steps=detected_steps,
+                      final_distance_m=float((u.object_centre().cpu()[0].to(DT) - base[0, :3, 3]).norm()))
+        self.perception.config = self._detect_on
+        if lost >= c.lost_after_frames:
+            return dict(record, outcome="lost_target", seconds=time.perf_counter() - t0)
+        if candidates is None:
+            outcome = GraspFailure.NO_GRASP.label if detected_steps == 0 else GraspFailure.UNREACHABLE.label
+            return dict(record, outcome=outcome, seconds=time.perf_counter() - t0)
+        self._command = switch.gate_command(self._command[None])[0]
+        return self._grasp(u, record, candidates, base, supports, arm_idx, t0,
+                           max_steps=max(budget - env_steps, 0))
+
+
+# ---------------------------------------------------------------------- the evaluation
+
+
+def _trial_keys(planners, categories, heights, trials) -> list[tuple[str, str, float, int]]:
+    return [(p, c, float(h), k) for p in planners for c in categories for h in heights for k in range(trials)]
+
+
+def _run_chunk(args) -> list[dict]:
+    """Worker: run the given trials (one env per object instance) and return their records."""
+    import gymnasium as gym
+
+    import quadwbg_ms  # noqa: F401
+    from quadwbg_ms.objects import names_in_category
+
+    keys, cfg, seed, checkpoints, log_path = args
+    torch.set_num_threads(1)
+    out, runners = [], {}
+    by_env: dict[tuple[str, float], list] = {}
+    for p, category, height, k in keys:
+        names = names_in_category(category)
+        by_env.setdefault((names[k % len(names)], height), []).append((p, category, height, k))
+    for (name, height), todo in by_env.items():
+        env = gym.make("QuadWBG-PickUp-v1", obs_mode="rgb+depth+segmentation", object_id=name,
+                       support_height=height, camera_resolution=cfg.camera_resolution,
+                       robot_mode="base_5d", control_mode="base_5d")
+        try:
+            for p, category, h, k in todo:
+                if p not in runners:
+                    runners[p] = PlannerTrialRunner(cfg, p, checkpoints)
+                record = dict(runners[p].run_trial(env, seed + k, h), category=category, trial=k)
+                with open(log_path, "a") as log:  # one line per trial, appended as it finishes
+                    log.write(json.dumps(record) + "\n")
+                logger.info("%s %s h=%.2f trial %d: %s", p, category, h, k, record["outcome"])
+                out.append(record)
+        finally:
+            env.close()
+    return out
+
+
+def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, heights=(0.0,), seed: int = 0,
+        workers: int = 1, config: PickupPlannerConfig | None = None, checkpoints_dir: Path | None = None) -> dict:
+    """Run the planner-driven pick-up evaluation and write ``out_dir/pickup.json``.
+
+    Args:
+        out_dir: output folder (``pickup.json``, ``pickup_trials.jsonl``).
+        trials_per_object: trials per planner, category and height (instances cycle through the
+            category; trial k uses seed ``seed + k``).
+        planners: shipped planners to compare ("gorm", "vbc").
+        categories: categories (default: all 7).
+        heights: support heights.
+        seed: first seed.
+        workers: processes (each with its own env); trials are dealt out round-robin.
+        config: further settings.
+        checkpoints_dir: folder holding ``planner_<name>/`` (default ``assets/checkpoints``).
+    """
+    from quadwbg_ms.objects import CATEGORIES, names_in_category
+    from quadwbg_ms.paths import assets_dir
+    from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M
+
+    cfg = config or PickupPlannerConfig()
+    if trials_per_object < 1:
+        raise ValueError(f"trials_per_object must be >= 1, got {trials_per_object}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    categories = tuple(categories or CATEGORIES)
+    for cat in categories:
+        names_in_category(cat)
+    for h in heights:
+        if float(h) not in SUPPORT_HEIGHTS_M:
+            raise ValueError(f"unknown height {h!r}; valid: {SUPPORT_HEIGHTS_M}")
+    checkpoints = Path(checkpoints_dir) if checkpoints_dir else assets_dir() / "checkpoints"
+    for p in planners:
+        if p not in PLANNERS:
+            raise ValueError(f"unknown planner {p!r}; valid: {PLANNERS} (or 'oracle')")
+        if not (checkpoints / f"planner_{p}" / "policy.pt").is_file():
+            raise FileNotFoundError(f"no planner checkpoint {checkpoints / f'planner_{p}' / 'policy.pt'}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    trials_path = out / "pickup_trials.jsonl"
+    key = lambda r: (r["planner"], r["category"], float(r["height_m"]), int(r["trial"]))  # noqa: E731
+    done = load_finished_trials(trials_path, key)
+    todo = [k for k in _trial_keys(planners, categories, heights, trials_per_object) if k not in done]
+    chunks = [todo[i::workers] for i in range(workers)]
+    t0 = time.perf_counter()
+    jobs = [(chunk, cfg, seed, checkpoints, trials_path) for chunk in chunks if chunk]
+    if workers == 1 or len(jobs) <= 1:
+        results = [_run_chunk(j) for j in jobs]
+    else:
+        with ProcessPoolExecutor(len(jobs)) as pool:
+            results = list(pool.map(_run_chunk, jobs))
+    for recs in results:
+        for r in recs:
+            done[key(r)] = r
+    wall = time.perf_counter() - t0
+    return summarise(out, cfg, done, planners, categories, heights, trials_per_object, seed, wall, workers)
+
+
+def summarise(out: Path, cfg, done: dict, planners, categories, heights, trials: int, seed: int,
+              wall_s: float, workers: int) -> dict:
+    """Per planner and category: success rate, failure counts, std across categories; table + JSON."""
+    per, rows, overall = {}, [], {}
+    for p in planners:
+        rates = []
+        for category in categories:
+            recs = [r for (pp, c, h, k), r in done.items()
+                    if pp == p and c == category and h in map(float, heights) and k < trials]
+            outcomes = [r["outcome"] for r in recs]
+            rate = float(np.mean([o == "success" for o in outcomes])) if recs else 0.0
+            rates.append(rate)
+            fails = {o: outcomes.count(o) for o in REASONS}
+            per.setdefault(p, {})[category] = dict(trials=len(recs), success_rate=rate, failures=fails)
+            rows.append([p, category, len(recs), f"{100 * rate:.1f}",
+                         " ".join(f"{k}={v}" for k, v in fails.items() if v) or "-"])
+        overall[p] = dict(mean_success_rate=float(np.mean(rates)), std_across_categories=float(np.std(rates)))
+        rows.append([p, "mean (std)", "", f"{100 * np.mean(rates):.1f} ({100 * np.std(rates):.1f})", ""])
+    print_table(f"pick-up success, planner-driven, perception in the loop, base_5d, heights {list(heights)}",
+                ["planner", "category", "trials", "success %", "failures"], rows)
+    secs = [r.get("seconds", 0.0) for r in done.values()]
+    mean_s = float(np.mean(secs)) if secs else 0.0
+    full = 300 * 7 * len(planners) * mean_s
+    print(f"mean {mean_s:.1f} s per trial (1 process); the paper's 300 trials x 7 categories x {len(planners)} "
+          f"planners would take ~{full / 3600:.1f} h on one core")
+    doc = dict(result_header("pickup", seeds=list(range(seed, seed + trials)), trials=trials,
+                             settings=dict(asdict(cfg), planners=list(planners), categories=list(categories),
+                                           heights=list(heights), workers=workers, robot_mode="base_5d")),
+               per_planner=per, overall=overall, wall_s=wall_s, mean_trial_s=mean_s,
+               full_run_estimate_h_one_core=full / 3600,
+               paper={"ours": "81.3-91.7 % per category, std 3.46", "vbc": "28.6-80 %, std 14.53"},
+               notes="'vbc' = the planner trained with VBC's approach/assistant rewards (the paper's "
+                     "'w/o GORM'); VBC's end-to-end visuomotor baseline is not reproduced")
+    (out / "pickup.json").write_text(json.dumps(doc, indent=2) + "\n")
+    return doc
