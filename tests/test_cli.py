@@ -24,6 +24,10 @@ def test_help_lists_commands():
     (("frobnicate",), "unknown command"),
     (("eval", "nonsense"), "unknown command"),
     (("bench", "--only", "nope"), "unknown bench suite"),
+    (("eval", "pickup", "--planner", "nope"), "unknown --planner"),
+    (("eval", "pickup", "--planner", "gorm", "--trials-per-object", "0"), "trials_per_object must be >= 1"),
+    (("eval", "pickup", "--planner", "gorm", "--categories", "Spoon"), "Spoon"),
+    (("train", "loco", "--stage", "student"), "teacher"),
 ])
 def test_bad_input_is_one_line_exit_2(args, match):
     out = run_cli(*args)

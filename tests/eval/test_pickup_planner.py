@@ -1,0 +1,42 @@
+"""``quadwbg eval pickup --planner gorm|vbc``: the planner-driven pick-up with perception in the loop."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from quadwbg_ms.eval.pickup_planner import REASONS, PickupPlannerConfig, run, top_down_target
+
+
+def test_top_down_target_is_a_rotation_pointing_down():
+    pose = top_down_target(torch.tensor([1.0, 2.0, 0.1], dtype=torch.float64), torch.eye(4, dtype=torch.float64))
+    rot = pose[:3, :3]
+    assert torch.allclose(rot.T @ rot, torch.eye(3, dtype=torch.float64), atol=1e-9)
+    assert float(torch.linalg.det(rot)) == pytest.approx(1.0)
+    assert rot[:, 0].tolist() == pytest.approx([0.0, 0.0, -1.0])  # approach (x) straight down
+    assert float(rot[:2, 1] @ torch.tensor([1.0, 2.0], dtype=torch.float64)) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_short_episode_records_an_outcome_and_resumes(tmp_path):
+    """One GORM-planner Ball trial cut to 12 high-level steps: a recorded outcome, the JSON, and a rerun
+    that runs nothing new."""
+    cfg = PickupPlannerConfig(high_level_steps=12)
+    doc = run(tmp_path, 1, planners=("gorm",), categories=("Ball",), heights=(0.0,), config=cfg)
+    lines = (tmp_path / "pickup_trials.jsonl").read_text().splitlines()
+    assert len(lines) == 1
+    record = json.loads(lines[0])
+    assert record["outcome"] in ("success",) + REASONS
+    assert record["planner"] == "gorm" and record["high_level_steps"] <= 12
+    assert doc["per_planner"]["gorm"]["Ball"]["trials"] == 1
+    assert json.loads((tmp_path / "pickup.json").read_text())["settings"]["planners"] == ["gorm"]
+    run(tmp_path, 1, planners=("gorm",), categories=("Ball",), heights=(0.0,), config=cfg)
+    assert len((tmp_path / "pickup_trials.jsonl").read_text().splitlines()) == 1
+
+
+def test_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="unknown planner"):
+        run(tmp_path, 1, planners=("nope",))
+    with pytest.raises(ValueError, match="workers"):
+        run(tmp_path, 1, workers=0)
