@@ -12,7 +12,9 @@ lag/noise fitted to the model-based legged controller, see ``quadwbg_ms.control.
    with the **detected** grasp as target (best grasp; before the first grasp, a top-down pose at
    the tracked target's centroid), outputs the 5D command; the arm's look-at controller keeps the
    camera on the target centroid; a new frame is rendered and tracked, and grasps are detected
-   once the target is within ``detect_within_m`` of the camera. The observation's arm joints are
+   once the target is within ``detect_within_m`` of the camera; a target the tracker loses is
+   re-acquired where its last tracked cloud is expected after the robot's own (known) motion
+   (:meth:`Perception.reacquire`). The observation's arm joints are
    the ready pose's: the shipped planners were trained (on the twin) with the arm held there, and
    the look-at arm poses are outside what they saw (measured: the GORM planner walks away).
    Frames are rendered and tracked ``frames_per_high_level_step`` times per step;
@@ -63,6 +65,10 @@ class PickupPlannerConfig(PickupOracleConfig):
     motion between frames: at 1 (6.25 Hz) the first fast posture change loses the target)."""
     lost_after_frames: int = 15
     """High-level steps in a row with an empty tracked mask before the trial ends as ``lost_target``."""
+    max_reacquisitions: int = 10
+    """Times per trial the lost target may be re-acquired at its expected place (0: a loss is final)."""
+    video_trials: int = 1
+    """Trials (per planner and category, first height only) recorded to ``DIR/videos/*.mp4``."""
 
 
 def top_down_target(centre_world: torch.Tensor, base_world: torch.Tensor) -> torch.Tensor:
@@ -92,6 +98,9 @@ class PlannerTrialRunner(OracleTrialRunner):
         self._detect_on = self.perception.config
         self._detect_off = replace(self.perception.config, detect_grasps=False)
         self._command = None
+        self._video = None
+        self._target_world_pts: np.ndarray | None = None
+        self.reacquisitions = 0
 
     def _send(self, u, arm: torch.Tensor, fingers: float) -> None:
         """One env step with the held (gated) command, the arm and the fingers."""
@@ -99,20 +108,61 @@ class PlannerTrialRunner(OracleTrialRunner):
 
         step_without_obs(u, torch.cat([self._command.float().reshape(5), arm.float().reshape(6),
                                        torch.tensor([float(fingers)])]))
+        if self._video is not None:
+            self._video.step()
 
     def _perceive(self, u, obs, base) -> None:
-        from quadwbg_ms.perception import PerceptionError
+        """Track the target into the new frame; after a loss, re-acquire it where the last tracked cloud
+        is expected (moved by the known body and arm motion; at most ``max_reacquisitions`` times)."""
+        from quadwbg_ms.perception import EmptyCloudError, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs
 
         try:
             frame = frame_from_obs(obs, world_from_base=base[0].numpy())
-            self.perception.step(frame)
+            if self._video is not None:
+                self._video.set_wrist(frame.rgb)
+            if self.perception.initialised:
+                self.perception.step(frame)
+            elif self._target_world_pts is not None and self.reacquisitions < self.cfg.max_reacquisitions:
+                self.reacquisitions += 1
+                cam_from_world = np.linalg.inv(base[0].numpy() @ frame.T_base_from_cam)
+                pts = self._target_world_pts @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+                self.perception.reacquire(frame, pts)
+            else:
+                self._fresh = self._tracked = False
+                return
             self._remember(frame, base)
+            self._tracked = True
+        except EmptyCloudError as exc:  # the mask was tracked, but too little depth on it for grasps
+            self._fresh, self._tracked = False, True
+            logger.info("no grasps this frame: %s", exc)
         except PerceptionError as exc:
-            self._fresh = False
+            self._fresh, self._tracked = False, False
             logger.info("perception step failed: %s", exc)
 
-    def run_trial(self, env, seed: int, height_m: float) -> dict:
+    def _remember(self, frame, base: torch.Tensor) -> None:
+        super()._remember(frame, base)
+        out = self.perception.last_output
+        if out is not None and len(out.object_points):
+            world_from_cam = base[0].numpy() @ frame.T_base_from_cam
+            self._target_world_pts = out.object_points @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
+
+    def run_trial(self, env, seed: int, height_m: float, video: Path | None = None) -> dict:
+        """One episode; with ``video`` (an MP4 path; the env needs ``render_mode="rgb_array"``) it is recorded."""
+        from quadwbg_ms.eval.video import EpisodeVideo
+
+        self._video = EpisodeVideo(env, video) if video is not None else None
+        try:
+            record = self._run_trial(env, seed, height_m)
+        finally:
+            if self._video is not None:
+                path, self._video = self._video.close(), None
+        if video is not None and path is not None:
+            record["video"] = str(path)
+        return record
+
+    def _run_trial(self, env, seed: int, height_m: float) -> dict:
+        self._target_world_pts, self.reacquisitions, self._tracked = None, 0, True
         from quadwbg_ms.control.manipulation import GraspFailure, with_floor
         from quadwbg_ms.perception import Annotation, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs, target_mask
@@ -152,6 +202,8 @@ class PlannerTrialRunner(OracleTrialRunner):
             frame = frame_from_obs(obs, world_from_base=base[0].numpy())
             self.perception.reset(frame, Annotation.from_mask(target_mask(obs, actor_id, "rgb")))
             self._remember(frame, base)
+            if self._video is not None:
+                self._video.set_wrist(frame.rgb)
         except PerceptionError as exc:
             return dict(record, outcome="lost_target", reason=f"{type(exc).__name__}: {exc}")
         supports = with_floor(_support_boxes(u, height_m), 1)
@@ -162,7 +214,7 @@ class PlannerTrialRunner(OracleTrialRunner):
         while steps_run < c.high_level_steps:
             steps_run += 1
             grasps_world, centre_world = self._grasps_world()
-            lost = 0 if centre_world is not None else lost + 1
+            lost = 0 if self._tracked else lost + 1  # a tracked mask without depth on it is not lost
             if lost >= c.lost_after_frames:
                 break
             if centre_world is not None:
@@ -208,7 +260,7 @@ class PlannerTrialRunner(OracleTrialRunner):
                         _, centre_now = self._grasps_world()
                         target_centre = centre_now if centre_now is not None else target_centre
             env_steps += 8
-        record.update(high_level_steps=steps_run, detected_steps=detected_steps,
+        record.update(high_level_steps=steps_run, detected_steps=detected_steps, reacquisitions=self.reacquisitions,
                       final_distance_m=float((u.object_centre().cpu()[0].to(DT) - base[0, :3, 3]).norm()))
         self.perception.config = self._detect_on
         if lost >= c.lost_after_frames:
@@ -235,7 +287,7 @@ def _run_chunk(args) -> list[dict]:
     import quadwbg_ms  # noqa: F401
     from quadwbg_ms.objects import names_in_category
 
-    keys, cfg, seed, checkpoints, log_path = args
+    keys, cfg, seed, checkpoints, log_path, first_height = args
     torch.set_num_threads(1)
     out, runners = [], {}
     by_env: dict[tuple[str, float], list] = {}
@@ -245,12 +297,15 @@ def _run_chunk(args) -> list[dict]:
     for (name, height), todo in by_env.items():
         env = gym.make("QuadWBG-PickUp-v1", obs_mode="rgb+depth+segmentation", object_id=name,
                        support_height=height, camera_resolution=cfg.camera_resolution,
-                       robot_mode="base_5d", control_mode="base_5d")
+                       robot_mode="base_5d", control_mode="base_5d", render_mode="rgb_array")
         try:
             for p, category, h, k in todo:
                 if p not in runners:
                     runners[p] = PlannerTrialRunner(cfg, p, checkpoints)
-                record = dict(runners[p].run_trial(env, seed + k, h), category=category, trial=k)
+                video = None
+                if k < cfg.video_trials and h == first_height:
+                    video = Path(log_path).parent / "videos" / f"{p}_{category.replace(' ', '_')}_h{h:.2f}_t{k}.mp4"
+                record = dict(runners[p].run_trial(env, seed + k, h, video), category=category, trial=k)
                 with open(log_path, "a") as log:  # one line per trial, appended as it finishes
                     log.write(json.dumps(record) + "\n")
                 logger.info("%s %s h=%.2f trial %d: %s", p, category, h, k, record["outcome"])
@@ -305,7 +360,7 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
     todo = [k for k in _trial_keys(planners, categories, heights, trials_per_object) if k not in done]
     chunks = [todo[i::workers] for i in range(workers)]
     t0 = time.perf_counter()
-    jobs = [(chunk, cfg, seed, checkpoints, trials_path) for chunk in chunks if chunk]
+    jobs = [(chunk, cfg, seed, checkpoints, trials_path, float(heights[0])) for chunk in chunks if chunk]
     if workers == 1 or len(jobs) <= 1:
         results = [_run_chunk(j) for j in jobs]
     else:

@@ -82,6 +82,21 @@ def _pickup_section(doc: dict) -> tuple[list[str], list[list]]:
     return ["category", "height (m)", "success % (trials)", "failures", "paper %"], rows
 
 
+def _planner_pickup_section(doc: dict) -> tuple[list[str], list[list]]:
+    rows = []
+    paper_mean = f"{sum(PAPER_PICKUP.values()) / len(PAPER_PICKUP):.1f} (3.46)"
+    for planner, per_cat in doc.get("per_planner", {}).items():
+        for cat, x in per_cat.items():
+            fails = ", ".join(f"{k} {v}" for k, v in x.get("failures", {}).items() if v)
+            rows.append([planner, cat, f"{100 * x['success_rate']:.1f} ({x['trials']})", fails or "–",
+                         PAPER_PICKUP.get(cat, "–") if planner == "gorm" else "–"])
+        o = doc.get("overall", {}).get(planner, {})
+        if o:
+            rows.append([planner, "mean (std)", f"{100 * o['mean_success_rate']:.1f} "
+                         f"({100 * o['std_across_categories']:.1f})", "", paper_mean if planner == "gorm" else "–"])
+    return ["planner", "category", "success % (trials)", "failures", "paper %"], rows
+
+
 def _generic_rows(doc: dict, keys) -> list[list]:
     return [[k, doc[k]] for k in keys if k in doc]
 
@@ -151,7 +166,17 @@ def build_report(cfg: ReportConfig) -> Path:
         sections_md.append("\n".join(m))
 
     found = {name: _find(cfg.inputs, name) for name in
-             ("grasp.json", "pickup_oracle.json", "reach.json", "workspace.json", "loco.json", "env.json")}
+             ("pickup.json", "grasp.json", "pickup_oracle.json", "reach.json", "workspace.json", "loco.json",
+              "env.json")}
+    if found["pickup.json"]:
+        doc = json.loads(found["pickup.json"].read_text())
+        videos = sorted((found["pickup.json"].parent / "videos").glob("*.mp4"))
+        add("Mobile pick-up benchmark (planner, perception in the loop)",
+            f"Per planner and category, {doc['trials']} trials per category and height, heights "
+            f"{doc['settings']['heights']}; 'vbc' = the VBC-reward planner (the paper's w/o GORM). "
+            f"Videos: {', '.join(v.name for v in videos) or 'none'} (in {found['pickup.json'].parent / 'videos'}).",
+            _planner_pickup_section(doc),
+            command="quadwbg eval pickup --planner gorm --trials-per-object N --workers 2 --out DIR")
     if found["pickup_oracle.json"]:
         doc = json.loads(found["pickup_oracle.json"].read_text())
         add("Pick-up with an oracle base (perception in the loop)",

@@ -101,6 +101,11 @@ class Perception:
         self.last_output: PerceptionOutput | None = None
         """Full output of the latest ``reset`` / ``step``."""
 
+    @property
+    def initialised(self) -> bool:
+        """A target is being tracked (``reset`` succeeded and the target was not lost since)."""
+        return self._initialised
+
     def reset(self, frame: Frame, annotation: Annotation) -> tuple[np.ndarray, GraspGroup]:
         """Start on a new target from its first-frame annotation.
 
@@ -126,6 +131,38 @@ class Perception:
         timings["tracking"] = 1e3 * (time.perf_counter() - t0)
         self._initialised = True
         return self._finish(frame, mask, depth, rgb_ir, timings)
+
+    def reacquire(self, frame: Frame, points_cam: np.ndarray, min_pixels: int = 30) -> tuple[np.ndarray, GraspGroup]:
+        """Restart tracking where the target is expected after the tracker lost it.
+
+        The convex hull of 3-D target points, given in this frame's IR-left camera frame (e.g. the
+        last tracked cloud moved by the camera motion the robot's kinematics report), is projected
+        into the depth view and used as the annotation of a :meth:`reset`.
+
+        Args:
+            frame: the current frame.
+            points_cam: expected target points, IR-left camera frame (OpenCV). Shape: (N, 3).
+            min_pixels: smallest projected area accepted.
+
+        Raises:
+            TargetOutOfViewError: the points project outside the image or onto fewer pixels.
+            And what :meth:`reset` raises.
+        """
+        import cv2
+
+        pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        pts = pts[pts[:, 2] > 0.05]
+        h, w = frame.ir_left.shape[:2]
+        if len(pts) < 3:
+            raise TargetOutOfViewError("the expected target is behind the camera")
+        uv = (frame.K_ir @ (pts / pts[:, 2:3]).T).T[:, :2]
+        uv = uv[(uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)]
+        mask = np.zeros((h, w), np.uint8)
+        if len(uv) >= 3:
+            cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
+        if int(mask.sum()) < min_pixels:
+            raise TargetOutOfViewError(f"the expected target covers {int(mask.sum())} px in view (< {min_pixels})")
+        return self.reset(frame, Annotation.from_mask(mask.astype(bool), view="depth"))
 
     def step(self, frame: Frame) -> tuple[np.ndarray, GraspGroup]:
         """Track the target into a new frame and detect grasps on it.
@@ -184,9 +221,9 @@ class Perception:
         grasps = GraspGroup()
         obj = np.zeros((0, 3))
         t0 = time.perf_counter()
-        if not c.detect_grasps:  # the target cloud still comes out (its centroid steers a tracking arm)
+        if not c.detect_grasps:  # the target cloud still comes out, however sparse (its centroid steers the arm)
             try:
-                obj = masked_cloud(depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
+                obj = masked_cloud(depth, frame.K_ir, mask, 3, c.mask_erode_px)
             except EmptyCloudError:
                 pass
         else:

@@ -88,3 +88,30 @@ def test_masks_only_mode_is_fast_path(cylinder_trajectory):
     p.reset(first.frame, Annotation.from_mask(first.seg_gt_rgb == TARGET_ID))
     mask, grasps = p.step(cylinder_trajectory[1].frame)
     assert len(grasps) == 0 and mask.any()
+
+
+def test_masks_only_mode_still_gives_the_target_cloud(cylinder_trajectory):
+    from quadwbg_ms.perception import PerceptionConfig
+
+    p = Perception(PerceptionConfig(detect_grasps=False))
+    first = cylinder_trajectory[0]
+    p.reset(first.frame, Annotation.from_mask(first.seg_gt_rgb == TARGET_ID))
+    p.step(cylinder_trajectory[1].frame)
+    assert len(p.last_output.object_points) > 30 and p.initialised
+
+
+def test_reacquire_from_expected_points_after_a_loss(cylinder_trajectory):
+    """Ground-truth target points of a later view, moved into its camera frame, restart the tracking there."""
+    view = cylinder_trajectory[5]
+    v, u = np.nonzero(view.seg_gt == TARGET_ID)
+    z = view.depth_gt_m[v, u]
+    K = view.frame.K_ir
+    pts = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], 1)
+    p = Perception()
+    assert not p.initialised
+    mask, _ = p.reacquire(view.frame, pts)
+    assert p.initialised and mask_iou(mask, view.seg_gt == TARGET_ID) > 0.8
+    with pytest.raises(TargetOutOfViewError):
+        p.reacquire(view.frame, pts + np.array([5.0, 0.0, 0.0]))  # far outside the image
+    with pytest.raises(TargetOutOfViewError):
+        p.reacquire(view.frame, -pts)  # behind the camera
