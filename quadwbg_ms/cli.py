@@ -1,7 +1,7 @@
 """The ``quadwbg`` command.
 
     quadwbg build-assets              build the robot description and the object set
-    quadwbg demo --out out/demo       stand-and-look demo (images + video)
+    quadwbg demo --out out/demo       stand-and-look images, a short pick-up per category (videos), the report
     quadwbg bench --out out/bench     speed benchmarks
     quadwbg export --out DIR          rendered dataset export (HDF5 shards, manifest, checksums)
     quadwbg report --out out/report   one page with every evaluation beside the paper
@@ -63,6 +63,10 @@ def _demo(cfg) -> None:
     summary = run_demo(cfg)
     print(f"demo written to {cfg.out}: object {summary['object_instance']}, base height "
           f"{summary['base_height_m']['end']:.3f} m, fallen={summary['fallen']}")
+    if "pickup" in summary:
+        print(f"pick-up (GORM planner, perception in the loop): {summary['pickup']['outcomes']}")
+    if "report" in summary:
+        print(f"report: {summary['report']}")
 
 
 def _export(cfg) -> None:

@@ -1,8 +1,15 @@
-"""``make demo``: reset QuadWBG-PickUp-v1, let the robot stand and look, write images and a video.
+"""``make demo``: a short perception-in-the-loop pick-up with the shipped planner, and the report.
 
-Writes to ``--out`` (default ``out/demo``): ``third_person.png``, ``wrist_rgb.png``,
-``ir_left.png``, ``ir_right.png``, ``depth.png`` (ideal depth of the IR-left camera,
-colour-mapped), ``stand.mp4`` and ``demo.json`` (the settings and what was measured).
+Writes to ``--out`` (default ``out/demo``):
+
+* the stand-and-look part (``QuadWBG-PickUp-v1`` reset, the robot stands and raises the arm):
+  ``third_person.png``, ``wrist_rgb.png``, ``ir_left.png``, ``ir_right.png``, ``depth.png``
+  (ideal depth of the IR-left camera, colour-mapped), ``stand.mp4``;
+* ``pickup/``: one mobile pick-up per category in ``pickup_categories`` with the GORM planner,
+  perception in the loop (:mod:`quadwbg_ms.eval.pickup_planner`): ``pickup.json``,
+  ``pickup_trials.jsonl`` and a video per trial in ``pickup/videos/``;
+* ``report/index.html`` (+ ``report.md``) built from everything under ``--out``;
+* ``demo.json``: the settings and what was measured.
 """
 
 from __future__ import annotations
@@ -32,6 +39,10 @@ class DemoConfig:
     support_height: float = 0.0
     """Support height of the object (0, 0.3, 0.75, 1.0 m)."""
     video_fps: int = 25
+    pickup_categories: tuple[str, ...] = ("Ball", "Bottle", "Cup")
+    """One mobile pick-up (GORM planner, perception in the loop) per category; empty: skip."""
+    report: bool = True
+    """Build ``report/`` from the demo's outputs."""
 
 
 def colourise_depth(depth_m: np.ndarray, max_m: float = 4.0) -> np.ndarray:
@@ -97,7 +108,24 @@ def run_demo(cfg: DemoConfig) -> dict:
             video_frames=len(frames),
             version=quadwbg_ms.__version__,
         )
-        (cfg.out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
-        return summary
     finally:
         env.close()
+    if cfg.pickup_categories:
+        summary["pickup"] = run_pickup(cfg)
+    if cfg.report:
+        from quadwbg_ms.eval.report_html import ReportConfig, build_report
+
+        summary["report"] = str(build_report(ReportConfig(out=cfg.out / "report", inputs=(cfg.out,), seed=cfg.seed)))
+    (cfg.out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def run_pickup(cfg: DemoConfig) -> dict:
+    """One pick-up per category with the GORM planner (seed ``cfg.seed``), each recorded to a video."""
+    from quadwbg_ms.eval.pickup_planner import PickupPlannerConfig, run
+
+    doc = run(cfg.out / "pickup", 1, planners=("gorm",), categories=cfg.pickup_categories, heights=(0.0,),
+              seed=cfg.seed, config=PickupPlannerConfig(video_trials=1))
+    trials = [json.loads(line) for line in (cfg.out / "pickup" / "pickup_trials.jsonl").read_text().splitlines()]
+    return dict(success_rate=doc["overall"]["gorm"]["mean_success_rate"],
+                outcomes={t["category"]: t["outcome"] for t in trials}, videos=[t.get("video") for t in trials])
