@@ -36,7 +36,6 @@ from __future__ import annotations
 import json
 import logging
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -45,6 +44,7 @@ import torch
 
 from quadwbg_ms.eval.pickup_oracle import DT, OracleTrialRunner, PickupOracleConfig, _pose_from_raw, _support_boxes
 from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
+from quadwbg_ms.eval.shards import map_jobs
 
 logger = logging.getLogger(__name__)
 
@@ -277,46 +277,54 @@ class PlannerTrialRunner(OracleTrialRunner):
 
 
 def _trial_keys(planners, categories, heights, trials) -> list[tuple[str, str, float, int]]:
+    """Every trial of a run as ``(planner, category, height, trial index)``."""
     return [(p, c, float(h), k) for p in planners for c in categories for h in heights for k in range(trials)]
 
 
-def _run_chunk(args) -> list[dict]:
-    """Worker: run the given trials (one env per object instance) and return their records."""
+def _env_groups(keys) -> list[list[tuple[str, str, float, int]]]:
+    """Trials grouped by (object instance, height): one env (one shard) per group."""
+    from quadwbg_ms.objects import names_in_category
+
+    groups: dict[tuple[str, float], list] = {}
+    for p, category, height, k in keys:
+        names = names_in_category(category)
+        groups.setdefault((names[k % len(names)], height), []).append((p, category, height, k))
+    return list(groups.values())
+
+
+def _run_group(args) -> list[dict]:
+    """Shard: the trials of one object instance at one height (one env); returns their records."""
     import gymnasium as gym
 
     import quadwbg_ms  # noqa: F401
     from quadwbg_ms.objects import names_in_category
 
-    keys, cfg, seed, checkpoints, log_path, first_height = args
+    keys, cfg, seed, checkpoints, video_dir, first_height = args
     torch.set_num_threads(1)
     out, runners = [], {}
-    by_env: dict[tuple[str, float], list] = {}
-    for p, category, height, k in keys:
-        names = names_in_category(category)
-        by_env.setdefault((names[k % len(names)], height), []).append((p, category, height, k))
-    for (name, height), todo in by_env.items():
-        env = gym.make("QuadWBG-PickUp-v1", obs_mode="rgb+depth+segmentation", object_id=name,
-                       support_height=height, camera_resolution=cfg.camera_resolution,
-                       robot_mode="base_5d", control_mode="base_5d", render_mode="rgb_array")
-        try:
-            for p, category, h, k in todo:
-                if p not in runners:
-                    runners[p] = PlannerTrialRunner(cfg, p, checkpoints)
-                video = None
-                if k < cfg.video_trials and h == first_height:
-                    video = Path(log_path).parent / "videos" / f"{p}_{category.replace(' ', '_')}_h{h:.2f}_t{k}.mp4"
-                record = dict(runners[p].run_trial(env, seed + k, h, video), category=category, trial=k)
-                with open(log_path, "a") as log:  # one line per trial, appended as it finishes
-                    log.write(json.dumps(record) + "\n")
-                logger.info("%s %s h=%.2f trial %d: %s", p, category, h, k, record["outcome"])
-                out.append(record)
-        finally:
-            env.close()
+    _, category0, height, k0 = keys[0]
+    names = names_in_category(category0)
+    env = gym.make("QuadWBG-PickUp-v1", obs_mode="rgb+depth+segmentation", object_id=names[k0 % len(names)],
+                   support_height=height, camera_resolution=cfg.camera_resolution,
+                   robot_mode="base_5d", control_mode="base_5d", render_mode="rgb_array")
+    try:
+        for p, category, h, k in keys:
+            if p not in runners:
+                runners[p] = PlannerTrialRunner(cfg, p, Path(checkpoints))
+            video = None
+            if k < cfg.video_trials and h == first_height and video_dir is not None:
+                video = Path(video_dir) / f"{p}_{category.replace(' ', '_')}_h{h:.2f}_t{k}.mp4"
+            record = dict(runners[p].run_trial(env, seed + k, h, video), category=category, trial=k)
+            logger.info("%s %s h=%.2f trial %d: %s", p, category, h, k, record["outcome"])
+            out.append(record)
+    finally:
+        env.close()
     return out
 
 
 def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, heights=(0.0,), seed: int = 0,
-        workers: int = 1, config: PickupPlannerConfig | None = None, checkpoints_dir: Path | None = None) -> dict:
+        workers: int = 1, config: PickupPlannerConfig | None = None, checkpoints_dir: Path | None = None,
+        backend: str = "process") -> dict:
     """Run the planner-driven pick-up evaluation and write ``out_dir/pickup.json``.
 
     Args:
@@ -327,9 +335,12 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
         categories: categories (default: all 7).
         heights: support heights.
         seed: first seed.
-        workers: processes (each with its own env); trials are dealt out round-robin.
+        workers: processes (``process``) or local Ray CPUs (``ray``); a shard is the trials of one
+            object instance at one height (one env).
         config: further settings.
         checkpoints_dir: folder holding ``planner_<name>/`` (default ``assets/checkpoints``).
+        backend: ``serial``, ``process`` or ``ray`` (:func:`quadwbg_ms.eval.shards.map_jobs`; with
+            ``RAY_ADDRESS`` set, the shards run on that cluster's machines).
     """
     from quadwbg_ms.objects import CATEGORIES, names_in_category
     from quadwbg_ms.paths import assets_dir
@@ -358,17 +369,17 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
     key = lambda r: (r["planner"], r["category"], float(r["height_m"]), int(r["trial"]))  # noqa: E731
     done = load_finished_trials(trials_path, key)
     todo = [k for k in _trial_keys(planners, categories, heights, trials_per_object) if k not in done]
-    chunks = [todo[i::workers] for i in range(workers)]
     t0 = time.perf_counter()
-    jobs = [(chunk, cfg, seed, checkpoints, trials_path, float(heights[0])) for chunk in chunks if chunk]
-    if workers == 1 or len(jobs) <= 1:
-        results = [_run_chunk(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(len(jobs)) as pool:
-            results = list(pool.map(_run_chunk, jobs))
-    for recs in results:
-        for r in recs:
-            done[key(r)] = r
+    video_dir = str(out / "videos")
+    jobs = [(group, cfg, seed, str(checkpoints), video_dir, float(heights[0])) for group in _env_groups(todo)]
+
+    def write(records: list[dict]) -> None:  # in the driver, as each shard finishes
+        with trials_path.open("a") as log:
+            for r in records:
+                log.write(json.dumps(r) + "\n")
+                done[key(r)] = r
+
+    map_jobs(_run_group, jobs, backend=backend, workers=workers, on_result=write)
     wall = time.perf_counter() - t0
     return summarise(out, cfg, done, planners, categories, heights, trials_per_object, seed, wall, workers)
 

@@ -91,6 +91,9 @@ class PickupEval:
     """First seed; trial k uses seed + k."""
     workers: int = 1
     """Processes for the planner runs (one env each; 2 on this 2-core machine)."""
+    backend: str = "process"
+    """How planner-run shards (one object instance and height each) run: serial, process or ray
+    (``pip install -e ".[ray]"``; with ``RAY_ADDRESS`` set, on that cluster)."""
 
 
 def _pickup(cfg: PickupEval) -> None:
@@ -105,7 +108,7 @@ def _pickup(cfg: PickupEval) -> None:
         raise ValueError(f"unknown --planner {cfg.planner!r}; valid: 'oracle', 'gorm', 'vbc'")
     planners = ("gorm", "vbc") if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
     run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
-        seed=cfg.seed, workers=cfg.workers)
+        seed=cfg.seed, workers=cfg.workers, backend=cfg.backend)
 
 
 @dataclass

@@ -40,3 +40,13 @@ def test_bad_input(tmp_path):
         run(tmp_path, 1, planners=("nope",))
     with pytest.raises(ValueError, match="workers"):
         run(tmp_path, 1, workers=0)
+
+
+@pytest.mark.slow
+def test_two_shards_on_a_local_ray_cluster(tmp_path):
+    """Two object instances = two shards, run by a 2-worker Ray cluster; the driver logs both."""
+    cfg = PickupPlannerConfig(high_level_steps=8, video_trials=0)
+    doc = run(tmp_path, 2, planners=("gorm",), categories=("Ball",), heights=(0.0,), config=cfg, workers=2,
+              backend="ray")
+    assert doc["per_planner"]["gorm"]["Ball"]["trials"] == 2
+    assert len((tmp_path / "pickup_trials.jsonl").read_text().splitlines()) == 2
