@@ -9,6 +9,7 @@ across the machines of an existing one (the package and its assets must be insta
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -57,7 +58,8 @@ def map_jobs(fn: Callable[[Any], Any], jobs: Sequence[Any], backend: str = "proc
         for i, job in enumerate(jobs):
             done(i, fn(job))
     elif backend == "process":
-        with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
+        # forkserver: a forked child of a process that already rendered (Vulkan) can hang
+        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("forkserver")) as pool:
             futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
             for f in as_completed(futures):
                 done(futures[f], f.result())

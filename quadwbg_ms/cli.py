@@ -70,9 +70,9 @@ def _demo(cfg) -> None:
 
 
 def _export(cfg) -> None:
-    from quadwbg_ms.dataset import run_export
+    from quadwbg_ms.dataset.parts import run_export_job
 
-    summary = run_export(cfg)
+    summary = run_export_job(cfg)
     print(f"exported {summary['frames']} frames to {cfg.out} ({summary['frames_per_s']:.2f} frames/s)")
 
 
@@ -83,7 +83,7 @@ def _report(cfg) -> None:
 
 
 def _commands() -> dict[str, tuple[type, Callable]]:
-    from quadwbg_ms.dataset import ExportConfig
+    from quadwbg_ms.dataset.parts import ExportJob
     from quadwbg_ms.demo import DemoConfig
     from quadwbg_ms.eval.report_html import ReportConfig
 
@@ -91,7 +91,7 @@ def _commands() -> dict[str, tuple[type, Callable]]:
         "build-assets": (BuildAssets, build_assets),
         "demo": (DemoConfig, _demo),
         "bench": (Bench, bench),
-        "export": (ExportConfig, _export),
+        "export": (ExportJob, _export),
         "report": (ReportConfig, _report),
     }
 
