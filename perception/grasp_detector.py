@@ -1,13 +1,19 @@
 """Model-free 6-DoF parallel-jaw grasp detection on a masked point cloud.
 
-Candidates: at sampled surface anchors, approach along the inward normal and along the
-camera ray, rotate the closing direction about the approach, and push the grasp centre
-into the object by a few depths. Stage 1 (object points only): the pads' closing region
-gives the width and re-centres the grasp between the outermost contacts; antipodal
-quality = how well the contact normals oppose each other along the closing line. Stage 2
-(best candidates only): reject those whose fingers, palm or approach corridor hit the
-scene or the object, or that would squeeze scene points. Then score, threshold and NMS.
-Every stage is one batched numpy operation over candidates x points.
+Candidates: at sampled surface anchors, approach along the inward normal, along the camera
+ray and (gravity known) straight down; close along ``num_rotations`` directions about the
+approach and along the directions square to the target (anchor normal, edges of its
+minimum-area bounding rectangle seen along the view and along gravity); push the grasp
+centre into the object by a few depths. Stage 1 (object points only): the pads' closing
+region gives the width and re-centres the grasp between the outermost contacts; quality =
+how well the contact normals oppose each other along the closing line (unseen faces: an
+occluded-side prior, parallel to a seen opposite face, or a rim's parallel wall), times
+the contact patch across the pads and the engagement along them; candidates whose re-centred
+gripper (fingers swept from the full opening) hits the target are dropped. Stage 2 (best
+candidates only): reject those whose fingers, palm or approach corridor hit the scene or
+the target's mirrored unseen back, or that would squeeze scene points. Then threshold
+(without the centring term), score, NMS. Every stage is one batched numpy operation over
+candidates x points.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import numpy as np
 from .errors import EmptyCloudError
 from .grasp_group import GraspGroup
 from .gripper import GripperGeometry
-from .pointcloud import crop_ball, estimate_normals, voxel_downsample
+from .pointcloud import crop_ball, estimate_normals, min_area_rectangle_axes, voxel_downsample
 
 __all__ = ["GraspDetectorConfig", "AntipodalGraspDetector"]
 
@@ -47,7 +53,7 @@ class GraspDetectorConfig:
     """Surface points at which candidates are generated."""
     num_rotations: int = 6
     """Closing directions per approach, spread over [0, pi)."""
-    centre_depths_m: tuple[float, ...] = (0.01, 0.02, 0.03)
+    centre_depths_m: tuple[float, ...] = (0.005, 0.01, 0.02, 0.03)
     """How far the grasp centre is pushed into the surface from the anchor."""
     fingertip_depth_m: float = 0.02
     """Fingertip reach past the grasp centre (graspnetAPI ``depth``)."""
@@ -77,8 +83,54 @@ class GraspDetectorConfig:
     mirror_unseen_back: bool = True
     """Collision-check the fingers also against the target's visible points mirrored behind it
     (a stand-in for its unseen back, see :func:`_mirror_unseen_back`)."""
+    min_contact_extent_m: float = 0.012
+    """Contact patch length across the pads (along their height) for full quality; shorter
+    patches scale a contact's quality down linearly. A pad that meets the target only at a
+    corner or an oblique edge (the closing line crosses a box diagonally) touches it over a
+    few millimetres and lets it turn out of the grasp."""
+    parallel_face_prior: float = 0.7
+    """An unseen contact face opposite a seen, well-aligned one scores at least this times the
+    seen one's quality: most objects have parallel opposite faces (boxes, whose back faces a
+    single view never sees). A closing line across a box diagonal sees an oblique face and
+    gets nothing from this."""
+    contact_length_m: float = 0.025
+    """Contact length along the approach (how deep the pads reach over the target) for full
+    credit of the engagement term."""
+    contact_length_weight: float = 0.3
+    """Share of the quality that rewards deep engagement (long contacts resist the torque of
+    a heavy target and the shake)."""
+    thin_wall_m: float = 0.02
+    """A target at most this thick between the pads, taken from above (approach within
+    ``thin_wall_max_tilt_rad`` of gravity), is a wall whose top edge lies between the pads
+    (the rim of a cup or bowl; often one face of it is seen, the rim itself is a few
+    millimetres and lost in the voxels): its unseen face is taken parallel to the seen one,
+    so each contact scores at least ``thin_wall_prior`` times the other."""
+    thin_wall_prior: float = 0.8
+    """Confidence in the parallel-face assumption of ``thin_wall_m``."""
+    thin_wall_max_tilt_rad: float = float(np.deg2rad(25.0))
+    """Largest angle between the approach and gravity for the thin-wall (rim) rule."""
+    thin_wall_min_normal_along_approach: float = -0.3
+    """A rim's outer face runs along the approach (or is undercut); a thin sheet facing away
+    from the target's centroid whose mean normal turns up towards the palm by more than this
+    (the flank of a ball or a lying cylinder above its equator, a sliver of a solid) gets no
+    thin-wall credit. Inner walls (facing the target's centroid from more than twice
+    ``thin_wall_m`` away, e.g. a bowl's far side) may slope."""
+    thin_wall_top_tolerance_m: float = 0.015
+    """A rim is the top of the target: a thin sheet whose upper end lies further than this
+    below the target's highest point (the side of a drill's battery under its handle) gets
+    no thin-wall credit."""
+    aligned_closings: bool = True
+    """Besides the ``num_rotations`` closing directions, close along the anchor normal and
+    along the axes of the target's minimum-area bounding rectangle seen along the camera
+    ray and along gravity (square to box faces), each projected across the approach."""
+    open_on_approach: bool = True
+    """The fingers approach fully open (``gripper.max_width_m``, as the executor commands):
+    the collision checks sweep them from that opening to the grasp width. False: check the
+    fingers at the grasp width only."""
     min_score: float = 0.2
-    """Grasps below this score are dropped ("no grasp" rather than a bad one)."""
+    """Grasps whose score without the centring term is below this are dropped ("no grasp"
+    rather than a bad one); the centring term only ranks the rest, so a target that can
+    only be taken off-centre (the rim of a bowl) still gets its best grasp."""
     max_scene_points_inside: int = 2
     """Candidates with more non-target points between the pads are rejected."""
     stage2_candidates: int = 256
@@ -173,7 +225,7 @@ class AntipodalGraspDetector:
                                c.max_scene_points)
 
         R, t = self._candidates(obj, normals, vp, down)
-        R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, t)
+        R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, t, down)
         if len(t) == 0:
             return GraspGroup()
         view = t - vp
@@ -182,9 +234,9 @@ class AntipodalGraspDetector:
         offset = t - centroid
         offset -= np.einsum("ij,ij->i", offset, R[:, :, 0])[:, None] * R[:, :, 0]  # across the approach
         centring = np.exp(-np.sum(offset * offset, axis=1) / c.centre_sigma_m ** 2)
-        score = quality * ((1.0 - c.approach_weight) + c.approach_weight * approach_align) \
-            * ((1.0 - c.centre_weight) + c.centre_weight * centring)
-        keep = score >= c.min_score
+        uncentred = quality * ((1.0 - c.approach_weight) + c.approach_weight * approach_align)
+        score = uncentred * ((1.0 - c.centre_weight) + c.centre_weight * centring)
+        keep = uncentred >= c.min_score
         order = np.argsort(-score[keep])[: c.stage2_candidates]
         R, t, width, score = (x[keep][order] for x in (R, t, width, score))
         if len(t) == 0:
@@ -209,23 +261,37 @@ class AntipodalGraspDetector:
         p, n = obj[idx], normals[idx]
         ray = p - vp
         ray /= np.linalg.norm(ray, axis=1, keepdims=True)
-        approaches, anchors = [-n, ray], [p, p]
+        approaches = [-n, ray]
+        view = obj.mean(axis=0) - vp
+        axes = [min_area_rectangle_axes(obj, view / np.linalg.norm(view))]  # square to the target
         if down is not None:
-            approaches.append(np.broadcast_to(np.asarray(down, float) / np.linalg.norm(down), p.shape))
-            anchors.append(p)
-        approaches = np.concatenate(approaches, axis=0)  # (2k or 3k, 3)
-        anchors = np.concatenate(anchors, axis=0)
+            d = np.asarray(down, float) / np.linalg.norm(down)
+            approaches.append(np.broadcast_to(d, p.shape))
+            axes.append(min_area_rectangle_axes(obj, d))
+        families = len(approaches)
+        approaches = np.concatenate(approaches, axis=0)  # (A, 3), A = 2k or 3k
+        anchors = np.tile(p, (families, 1))
         u, w = _orthonormal_basis(approaches)
         theta = np.arange(c.num_rotations) * np.pi / c.num_rotations
         closing = np.cos(theta)[None, :, None] * u[:, None] + np.sin(theta)[None, :, None] * w[:, None]
+        if c.aligned_closings:
+            directions = np.concatenate([np.tile(n, (families, 1))[:, None],
+                                         np.broadcast_to(np.concatenate(axes)[None], (len(u), 2 * len(axes), 3))],
+                                        axis=1)  # (A, m, 3)
+            along = np.einsum("amk,ak->am", directions, approaches)
+            lateral = directions - along[..., None] * approaches[:, None]
+            norm = np.linalg.norm(lateral, axis=2, keepdims=True)
+            # a direction (nearly) along the approach has no usable lateral part: fall back to u
+            lateral = np.where(norm > 0.5, lateral / np.maximum(norm, 1e-9), u[:, None])
+            closing = np.concatenate([closing, lateral], axis=1)
         a = np.broadcast_to(approaches[:, None], closing.shape)
         R = np.stack([a, closing, np.cross(a, closing)], axis=-1).reshape(-1, 3, 3)  # columns
         depths = np.asarray(c.centre_depths_m)
-        t = anchors[:, None, None] + depths[None, None, :, None] * a[:, :, None]  # (2k, r, d, 3)
+        t = anchors[:, None, None] + depths[None, None, :, None] * a[:, :, None]  # (A, r, d, 3)
         R = np.repeat(R, len(depths), axis=0)
         return R, t.reshape(-1, 3)
 
-    def _fit_width_and_quality(self, obj, normals, vp, R, t):
+    def _fit_width_and_quality(self, obj, normals, vp, R, t, down=None):
         """Stage 1: width, re-centring and antipodal quality from the target points alone."""
         c, g = self.config, self.config.gripper
         x, y, z = _gripper_coords(obj, R, t)  # each (C, N)
@@ -252,28 +318,68 @@ class AntipodalGraspDetector:
         facing = np.clip(-np.einsum("nk,nk->n", normals, view_dir), 0.0, 1.0)[None]
         cos_cone = float(np.cos(np.arctan(c.friction_coefficient)))
         confidence = lateral >= c.min_lateral_normal
-        side_q = []
+        bands, aligns, seen_q, patch, length = [], [], [], [], []
         for sign, extreme in ((-1.0, y_min), (1.0, y_max)):
             band = slab & (np.abs(y - extreme[:, None]) <= c.contact_band_m)
             align = np.clip((sign * n_y / lateral - cos_cone) / (1.0 - cos_cone), 0.0, 1.0)
-            q = np.where(confidence, align, c.occluded_side_prior * facing)
-            side_q.append(np.where(band, q, 0.0).sum(axis=1) / np.maximum(band.sum(axis=1), 1))
-        quality = np.minimum(side_q[0], side_q[1])
-        shift = 0.5 * (y_min + y_max)
-        t_new = t + np.where(ok, shift, 0.0)[:, None] * R[:, :, 1]
+            seen = band & confidence
+            seen_q.append(np.where(seen, align, 0.0).sum(axis=1) / np.maximum(seen.sum(axis=1), 1))
+            patch.append(np.clip(_band_extent(z, band) / c.min_contact_extent_m, 0.0, 1.0))
+            length.append(_band_extent(x, band))
+            bands.append(band)
+            aligns.append(align)
+        side_q = []
+        for i in (0, 1):
+            # an unseen contact face: the occluded-side prior, or parallel to a well-aligned
+            # seen face opposite (box sides, whose tops are seen but not their back faces)
+            unseen_q = np.maximum(c.occluded_side_prior * facing, c.parallel_face_prior * seen_q[1 - i][:, None])
+            q = np.where(confidence, aligns[i], unseen_q)
+            side_q.append(np.where(bands[i], q, 0.0).sum(axis=1) / np.maximum(bands[i].sum(axis=1), 1))
+        if down is not None:
+            # A thin sheet taken from above (a rim): its unseen back face is parallel to the seen one.
+            # (From above, the wall of a box is never a lone sheet: the box's top lies beside it.)
+            d = np.asarray(down, float) / np.linalg.norm(down)
+            n_x = (R[:, :, 0] @ normals.T).astype(np.float32)
+            slope = np.where(slab, n_x, 0.0).sum(axis=1) / np.maximum(count, 1)
+            # the inner wall of a bowl faces its centre (and may turn up); a solid's flank faces out
+            inner = np.sign(np.where(slab, n_y, 0.0).sum(axis=1)) \
+                * np.einsum("ck,ck->c", obj.mean(axis=0) - t, R[:, :, 1]) > 2.0 * c.thin_wall_m
+            rim = ((y_max - y_min) <= c.thin_wall_m) & (R[:, :, 0] @ d >= np.cos(c.thin_wall_max_tilt_rad)) \
+                & ((slope >= c.thin_wall_min_normal_along_approach) | inner) \
+                & (np.where(slab, x, np.inf).min(axis=1) - x.min(axis=1) <= c.thin_wall_top_tolerance_m)
+            side_q = [np.where(rim, np.maximum(side_q[i], c.thin_wall_prior * side_q[1 - i]), side_q[i])
+                      for i in (0, 1)]
+        engaged = np.clip(np.maximum(length[0], length[1]) / c.contact_length_m, 0.0, 1.0)
+        quality = np.minimum(side_q[0] * patch[0], side_q[1] * patch[1]) \
+            * ((1.0 - c.contact_length_weight) + c.contact_length_weight * engaged)
+        shift = np.where(ok, 0.5 * (y_min + y_max), 0.0)
+        t_new = t + shift[:, None] * R[:, :, 1]
         width = np.clip(width, g.min_width_m, None)
+        # the target's own visible points must not hit the re-centred gripper (cheap here, where
+        # the coordinates exist; keeps such candidates from crowding stage 2)
+        open_width = g.max_width_m if c.open_on_approach else None
+        hit, _ = g.collision_and_inner((x, y - shift[:, None].astype(np.float32), z), width,
+                                       np.full(len(t), c.fingertip_depth_m), open_width)
+        ok &= ~hit.any(axis=1)
         return R[ok], t_new[ok], width[ok], quality[ok]
 
     def _collision_free(self, obj, scene, R, t, width) -> np.ndarray:
         """Stage 2: no point in fingers / palm / corridor, no scene point between the pads."""
         c, g = self.config, self.config.gripper
         depth = np.full(len(t), c.fingertip_depth_m)
-        hit_obj, _ = g.collision_and_inner(_gripper_coords(obj, R, t), width, depth)
+        open_width = g.max_width_m if c.open_on_approach else None
+        hit_obj, _ = g.collision_and_inner(_gripper_coords(obj, R, t), width, depth, open_width)
         free = ~hit_obj.any(axis=1)
         if scene.shape[0]:
-            hit, inner = g.collision_and_inner(_gripper_coords(scene, R, t), width, depth)
+            hit, inner = g.collision_and_inner(_gripper_coords(scene, R, t), width, depth, open_width)
             free &= ~hit.any(axis=1) & (inner.sum(axis=1) <= c.max_scene_points_inside)
         return free
+
+
+def _band_extent(coord: np.ndarray, band: np.ndarray) -> np.ndarray:
+    """Range of ``coord`` over each row's band points, 0 for an empty band. Shape: (C, N) -> (C,)"""
+    extent = np.where(band, coord, -np.inf).max(axis=1) - np.where(band, coord, np.inf).min(axis=1)
+    return np.where(band.any(axis=1), extent, 0.0)
 
 
 def _mirror_unseen_back(obj: np.ndarray, viewpoint: np.ndarray, depth_quantile: float = 0.95) -> np.ndarray:

@@ -59,7 +59,8 @@ class GripperGeometry:
         return boxes
 
     def collision_and_inner(self, local: tuple[np.ndarray, np.ndarray, np.ndarray], width_m: np.ndarray,
-                            depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                            depth_m: np.ndarray, open_width_m: float | np.ndarray | None = None
+                            ) -> tuple[np.ndarray, np.ndarray]:
         """Which points hit the gripper and which lie between the pads.
 
         Args:
@@ -67,6 +68,10 @@ class GripperGeometry:
                 Shape: (C, N).
             width_m: Opening of each candidate. Shape: (C,).
             depth_m: Fingertip depth of each candidate. Shape: (C,).
+            open_width_m: Opening of the fingers while they approach (a gripper that opens
+                fully before each grasp: ``max_width_m``). The fingers then sweep
+                ``|y| in [width / 2, open_width / 2 + finger_thickness]`` and the palm and
+                corridor span the open fingers. None: the fingers approach at ``width_m``.
 
         Returns:
             hit: Point inside a finger, the palm or the approach corridor. Shape: (C, N).
@@ -74,11 +79,12 @@ class GripperGeometry:
         """
         x, y, z = local
         w = width_m[:, None] / 2
+        w_open = w if open_width_m is None else np.maximum(np.asarray(open_width_m, float).reshape(-1, 1) / 2, w)
         d = depth_m[:, None]
         fl, ft = self.finger_length_m, self.finger_thickness_m
         in_height = np.abs(z) < self.finger_height_m / 2
         in_pad_x = (x > d - fl) & (x < d)
-        in_span = np.abs(y) < w + ft
+        in_span = np.abs(y) < w_open + ft
         fingers = in_pad_x & (np.abs(y) >= w) & in_span
         behind = (x <= d - fl) & (x > d - fl - self.palm_thickness_m - self.approach_clearance_m) & in_span
         hit = in_height & (fingers | behind)

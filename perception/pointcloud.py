@@ -1,4 +1,4 @@
-"""Point-cloud helpers: masked cloud from depth, voxel down-sampling, PCA normals.
+"""Point-cloud helpers: masked cloud from depth, voxel down-sampling, PCA normals, bounding rectangle.
 
 All vectorised numpy / scipy (cKDTree); no Open3D needed at run time.
 """
@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from .camera import backproject_depth
 from .errors import EmptyCloudError
 
-__all__ = ["masked_cloud", "voxel_downsample", "estimate_normals", "crop_ball"]
+__all__ = ["masked_cloud", "voxel_downsample", "estimate_normals", "crop_ball", "min_area_rectangle_axes"]
 
 
 def masked_cloud(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray, min_points: int = 30,
@@ -104,3 +104,33 @@ def crop_ball(points: np.ndarray, centre: np.ndarray, radius_m: float) -> np.nda
     """Points within ``radius_m`` of ``centre``. Shape: (M, 3)."""
     d2 = np.sum((points - centre) ** 2, axis=1)
     return points[d2 <= radius_m * radius_m]
+
+
+def min_area_rectangle_axes(points: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Edge directions of the smallest rectangle around the points seen along ``axis``.
+
+    The points are projected onto the plane normal to ``axis``; of the rectangles aligned
+    with an edge of the projection's convex hull, the one of least area is taken (rotating
+    calipers, all edges at once). For a box seen along any axis its edges are the box's face
+    normals projected into that plane.
+
+    Shape: (N, 3), (3,) -> (2, 3); rows are unit vectors normal to ``axis``.
+    """
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u)
+    w = np.cross(axis, u)
+    uv = np.stack([points @ u, points @ w], axis=1)
+    try:
+        hull = uv[ConvexHull(uv).vertices]
+    except QhullError:  # degenerate (collinear) projection
+        return np.stack([u, w])
+    edges = np.roll(hull, -1, axis=0) - hull
+    edges /= np.maximum(np.linalg.norm(edges, axis=1, keepdims=True), 1e-12)
+    normal = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+    along, across = edges @ hull.T, normal @ hull.T  # (E, H)
+    area = np.ptp(along, axis=1) * np.ptp(across, axis=1)
+    e = edges[int(np.argmin(area))]
+    first = e[0] * u + e[1] * w
+    return np.stack([first, np.cross(axis, first)])

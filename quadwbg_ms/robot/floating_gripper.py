@@ -31,9 +31,11 @@ def tcp_pose_to_qpos(tcp_pose: torch.Tensor) -> torch.Tensor:
     """
     rot = tcp_pose[:, :3, :3]
     base = tcp_pose[:, :3, 3] - rot[:, :, 0] * spec.GRIPPER.tcp_x_m
-    a = torch.atan2(rot[:, 1, 0], rot[:, 0, 0])
     b = torch.asin((-rot[:, 2, 0]).clamp(-1.0, 1.0))
-    c = torch.atan2(rot[:, 2, 1], rot[:, 2, 2])
+    # approach (x) vertical: gimbal lock, only a -/+ c is defined (from the closing axis y); take c = 0
+    lock = torch.cos(b) < 1e-4
+    a = torch.where(lock, torch.atan2(-rot[:, 0, 1], rot[:, 1, 1]), torch.atan2(rot[:, 1, 0], rot[:, 0, 0]))
+    c = torch.where(lock, torch.zeros_like(b), torch.atan2(rot[:, 2, 1], rot[:, 2, 2]))
     return torch.cat([base, torch.stack([a, b, c], dim=1)], dim=1)
 
 
