@@ -57,11 +57,13 @@ class GripperSpec:
     """Finger box: length along approach, thickness, width."""
     finger_mass_kg: float = 0.08
     max_opening_m: float = 0.085
-    finger_force_n: float = 100.0
+    finger_force_n: float = 60.0
     """Force limit per finger (the 2F-85 grips with 20-235 N)."""
-    finger_kp_n_per_m: float = 2000.0
-    """Finger PD stiffness: ~30 N on a 3 cm object when commanded closed (5000 made edge pinches
-    on boxes pop out more often: 7/10 slipped vs 4/10)."""
+    finger_kp_n_per_m: float = 8000.0
+    """Finger PD stiffness: the 60 N limit is reached 7.5 mm before the commanded closed position, so
+    thin walls (cup and bowl rims) are gripped too. Measured, `quadwbg eval grasp --trials 30 --seed 100
+    --variants stereo` (held-out seeds 100-129, all 7 categories): 2000 N/m / 100 N 76.7 %, 8000 / 60
+    81.0 %, 20000 / 60 79.5 %, 8000 / 120 74.8 % (balls squeeze out)."""
     finger_kd_n_s_per_m: float = 100.0
     tcp_x_m: float = 0.13
     """TCP (midway between the fingers, near the pad centre) along the approach axis, from the coupling."""
