@@ -286,6 +286,22 @@ class OracleTrialRunner:
 # ---------------------------------------------------------------------- the evaluation
 
 
+def validate_pickup_args(trials_per_object: int, categories, heights) -> tuple[str, ...]:
+    """Checks a pick-up run's trial count, categories and heights; returns the categories (default: all 7)."""
+    from quadwbg_ms.objects import CATEGORIES, names_in_category
+    from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M
+
+    if trials_per_object < 1:
+        raise ValueError(f"trials_per_object must be >= 1, got {trials_per_object}")
+    categories = tuple(categories or CATEGORIES)
+    for c in categories:
+        names_in_category(c)
+    for h in heights:
+        if float(h) not in SUPPORT_HEIGHTS_M:
+            raise ValueError(f"unknown height {h!r}; valid: {SUPPORT_HEIGHTS_M}")
+    return categories
+
+
 def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), seed: int = 0,
         config: PickupOracleConfig | None = None) -> dict:
     """Run the oracle-base pick-up evaluation and write ``out_dir/pickup_oracle.json``.
@@ -302,18 +318,10 @@ def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), s
     import gymnasium as gym
 
     import quadwbg_ms  # noqa: F401
-    from quadwbg_ms.objects import CATEGORIES, names_in_category
-    from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M
+    from quadwbg_ms.objects import names_in_category
 
     cfg = config or PickupOracleConfig()
-    if trials_per_object < 1:
-        raise ValueError(f"trials_per_object must be >= 1, got {trials_per_object}")
-    categories = tuple(categories or CATEGORIES)
-    for c in categories:
-        names_in_category(c)
-    for h in heights:
-        if float(h) not in SUPPORT_HEIGHTS_M:
-            raise ValueError(f"unknown height {h!r}; valid: {SUPPORT_HEIGHTS_M}")
+    categories = validate_pickup_args(trials_per_object, categories, heights)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     trials_path = out / "pickup_oracle_trials.jsonl"

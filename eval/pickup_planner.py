@@ -42,7 +42,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from quadwbg_ms.eval.pickup_oracle import DT, OracleTrialRunner, PickupOracleConfig, _pose_from_raw, _support_boxes
+from quadwbg_ms.eval.pickup_oracle import (
+    DT,
+    OracleTrialRunner,
+    PickupOracleConfig,
+    _pose_from_raw,
+    _support_boxes,
+    validate_pickup_args,
+)
 from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
 from quadwbg_ms.eval.shards import map_jobs
 
@@ -342,21 +349,12 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
         backend: ``serial``, ``process`` or ``ray`` (:func:`quadwbg_ms.eval.shards.map_jobs`; with
             ``RAY_ADDRESS`` set, the shards run on that cluster's machines).
     """
-    from quadwbg_ms.objects import CATEGORIES, names_in_category
     from quadwbg_ms.paths import assets_dir
-    from quadwbg_ms.tasks.pickup import SUPPORT_HEIGHTS_M
 
     cfg = config or PickupPlannerConfig()
-    if trials_per_object < 1:
-        raise ValueError(f"trials_per_object must be >= 1, got {trials_per_object}")
+    categories = validate_pickup_args(trials_per_object, categories, heights)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    categories = tuple(categories or CATEGORIES)
-    for cat in categories:
-        names_in_category(cat)
-    for h in heights:
-        if float(h) not in SUPPORT_HEIGHTS_M:
-            raise ValueError(f"unknown height {h!r}; valid: {SUPPORT_HEIGHTS_M}")
     checkpoints = Path(checkpoints_dir) if checkpoints_dir else assets_dir() / "checkpoints"
     for p in planners:
         if p not in PLANNERS:
