@@ -203,12 +203,8 @@ class OracleTrialRunner:
                     break
             # tracking: 8 env steps of look-at control on the target centroid, then a new detection
             for _ in range(8):
-                base = _pose_from_raw(u.base_pose.raw_pose.cpu())
-                if target_world is not None:
-                    inv = torch.linalg.inv(base)
-                    tgt = (inv[:, :3, :3] @ target_world[None, :, None])[:, :, 0] + inv[:, :3, 3]
-                    self.q_cmd = self.tracker.step(self.q_cmd, tgt).qpos
-                _step(u, self.legs, self.q_cmd[0], spec.GRIPPER.max_opening_m / 2)
+                self._look_at(u, target_world)
+                self._send(u, self.q_cmd[0], spec.GRIPPER.max_opening_m / 2)
             obs = u.get_obs()
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
             frames += 1
@@ -249,6 +245,13 @@ class OracleTrialRunner:
         poses = [grasps_to_tcp_poses(g[i:i + 1], frame_T, float(g.depths[i]) - spec.GRIPPER.fingertip_beyond_tcp_m)[0]
                  for i in range(len(g))]
         return base[0] @ torch.as_tensor(np.stack(poses), dtype=DT), target_world[:3]
+
+    def _look_at(self, u, target_world: torch.Tensor | None) -> None:
+        """One look-at step of the arm command on a world point (none: the command stays)."""
+        if target_world is not None:
+            inv = torch.linalg.inv(_pose_from_raw(u.base_pose.raw_pose.cpu()))
+            tgt = (inv[:, :3, :3] @ target_world[None, :, None])[:, :, 0] + inv[:, :3, 3]
+            self.q_cmd = self.tracker.step(self.q_cmd, tgt).qpos
 
     def _send(self, u, arm: torch.Tensor, fingers: float) -> None:
         """One env step of the grasping phase: legs held at the placement, arm and fingers as given."""

@@ -250,11 +250,7 @@ class PlannerTrialRunner(OracleTrialRunner):
                 last_action = action
             every = 8 // c.frames_per_high_level_step
             for j in range(8):
-                base = _pose_from_raw(u.base_pose.raw_pose.cpu())
-                if target_centre is not None:
-                    inv = torch.linalg.inv(base)
-                    tgt = (inv[:, :3, :3] @ target_centre[None, :, None])[:, :, 0] + inv[:, :3, 3]
-                    self.q_cmd = self.tracker.step(self.q_cmd, tgt).qpos
+                self._look_at(u, target_centre)
                 self._send(u, self.q_cmd[0], open_m)
                 if (j + 1) % every == 0:  # a frame: tracked every time, grasps on the step's last one when near
                     obs = u.get_obs()

@@ -40,6 +40,8 @@ import torch
 import yaml
 from rsl_rl.env import VecEnv
 
+from quadwbg_ms.rl.run_files import load_policy, plain
+
 logger = logging.getLogger(__name__)
 FORMAT_VERSION = 1
 MODELS = "quadwbg_ms.rl.loco_models"
@@ -196,16 +198,6 @@ class _StatsVecEnv(VecEnv):
         return obs, reward, done, extras
 
 
-def _plain(obj):
-    if isinstance(obj, dict):
-        return {k: _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def _record_losses(alg) -> list[dict]:
     """Keeps the loss dict of every ``alg.update()`` (rsl-rl hands it only to its writer, off here)."""
     losses, update = [], alg.update
@@ -287,7 +279,7 @@ def run_train(cfg: TrainLocoConfig, env: VecEnv | None = None, command: str | No
                    setup_wall_s=round(setup_s, 1), env_steps_per_s=round(n_steps / max(train_s, 1e-9), 1),
                    torch_threads=cfg.num_threads, seed=cfg.seed, curve=curve)
     (out / "figures.json").write_text(json.dumps(figures, indent=1))
-    (out / "config.yaml").write_text(yaml.safe_dump(dict(train=_plain(asdict(cfg)), env=_plain(env.cfg),
+    (out / "config.yaml").write_text(yaml.safe_dump(dict(train=plain(asdict(cfg)), env=plain(env.cfg),
                                                          rsl_rl=train_cfg), sort_keys=False))
     (out / "command.txt").write_text((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
     if own_env:
@@ -301,13 +293,6 @@ def _previous_curve(out: Path, start: int) -> list[dict]:
     if not path.is_file():
         return []
     return [row for row in json.loads(path.read_text()).get("curve", []) if row["iteration"] < start]
-
-
-def load_policy(path: Path | str) -> torch.jit.ScriptModule:
-    """The exported policy (``policy.pt``, or the folder holding it); see the module docstring for its shapes."""
-    policy = torch.jit.load(str(Path(path) / "policy.pt") if Path(path).is_dir() else str(path))
-    policy.eval()
-    return policy
 
 
 def main() -> None:

@@ -25,6 +25,7 @@ import yaml
 
 from quadwbg_ms.reach import ReachabilityMap, RMConfig, load_or_build
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
+from quadwbg_ms.rl.run_files import load_policy, plain
 from quadwbg_ms.rl.vec_env import PlannerVecEnv
 
 logger = logging.getLogger(__name__)
@@ -109,16 +110,6 @@ class _StatsVecEnv(PlannerVecEnv):
         return obs, reward, done, extras
 
 
-def _plain(obj):
-    if isinstance(obj, dict):
-        return {k: _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, command: str | None = None) -> dict:
     """Trains a planner and writes the outputs (module docstring). Returns the figures dict.
 
@@ -167,7 +158,7 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
                                    / max(sum(c["episodes"] for c in tail), 1)) if tail else None,
         curve=curve)
     (out / "figures.json").write_text(json.dumps(figures, indent=1))
-    (out / "config.yaml").write_text(yaml.safe_dump(dict(train=_plain(asdict(cfg)), env=_plain(asdict(env_cfg)),
+    (out / "config.yaml").write_text(yaml.safe_dump(dict(train=plain(asdict(cfg)), env=plain(asdict(env_cfg)),
                                                          rsl_rl=train_cfg), sort_keys=False))
     (out / "command.txt").write_text((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
     _plot(curve, out / "training_curve.png", cfg.reward)
@@ -189,13 +180,6 @@ def _plot(curve: list[dict], path: Path, reward: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
-
-
-def load_policy(path: Path | str) -> torch.jit.ScriptModule:
-    """The exported planner: ``(N, 38)`` observations -> ``(N, 5)`` normalised actions."""
-    policy = torch.jit.load(str(Path(path) / "policy.pt") if Path(path).is_dir() else str(path))
-    policy.eval()
-    return policy
 
 
 def main() -> None:
