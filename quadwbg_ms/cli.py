@@ -15,6 +15,7 @@ Bad input ends with a one-line ``error: ...`` and exit code 2.
 from __future__ import annotations
 
 import logging
+import shutil
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -138,7 +139,49 @@ def _dispatch(commands: dict[str, tuple[type, Callable]], argv: list[str], prog:
         return
     cfg_type, fn = commands[argv[0]]
     cfg = tyro.cli(cfg_type, args=argv[1:], prog=f"{prog} {argv[0]}")
-    fn(cfg)
+    out = getattr(cfg, "out", None)
+    created = _prepare_out(Path(out)) if out is not None else None
+    try:
+        fn(cfg)
+    except BaseException:
+        _remove_if_empty(created)
+        raise
+
+
+def _prepare_out(out: Path) -> Path | None:
+    """Create the output folder before a run, so an unwritable one fails in one line at once.
+
+    Returns the topmost folder this call created (None when ``out`` existed), so that a run
+    that fails before writing anything leaves nothing behind.
+
+    Raises:
+        ValueError: If ``out`` is an existing file.
+        PermissionError: If the folder cannot be created or written.
+    """
+    if out.is_file():
+        raise ValueError(f"output folder {out} is a file")
+    top = out
+    while not top.parent.exists() and top.parent != top:
+        top = top.parent
+    created = None if out.exists() else top
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".quadwbg-write-probe"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        _remove_if_empty(created)
+        raise PermissionError(f"cannot write output folder {out}: {exc.strerror or exc}") from None
+    return created
+
+
+def _remove_if_empty(folder: Path | None) -> None:
+    """Remove ``folder`` (created by :func:`_prepare_out`) if no file was written under it."""
+    if folder is None or not folder.is_dir():
+        return
+    if any(p.is_file() for p in folder.rglob("*")):
+        return
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 def _error(message: str) -> int:

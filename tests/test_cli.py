@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -34,3 +35,28 @@ def test_bad_input_is_one_line_exit_2(args, match):
     assert out.returncode == 2
     lines = [line for line in out.stderr.strip().splitlines() if line.startswith("error:")]
     assert len(lines) == 1 and match in lines[0]
+
+
+def _unwritable(tmp_path):
+    if os.geteuid() == 0:  # root writes anywhere a mode allows: use a file system that refuses folders
+        return "/proc/quadwbg-cli-test/out"
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    return str(locked / "out")
+
+
+@pytest.mark.parametrize("command", [("eval", "grasp"), ("eval", "pickup", "--planner", "oracle"),
+                                     ("eval", "reach"), ("export",)])
+def test_unwritable_output_folder_is_one_line_exit_2(tmp_path, command):
+    out = run_cli(*command, "--out", _unwritable(tmp_path))
+    assert out.returncode == 2
+    lines = [line for line in out.stderr.strip().splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and "cannot write output folder" in lines[0]
+
+
+def test_bad_input_leaves_no_output_folder(tmp_path):
+    out_dir = tmp_path / "new" / "run"
+    out = run_cli("eval", "pickup", "--planner", "gorm", "--trials-per-object", "0", "--out", str(out_dir))
+    assert out.returncode == 2
+    assert not (tmp_path / "new").exists()
