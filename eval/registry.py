@@ -58,6 +58,18 @@ def _loco(cfg: LocoEval) -> None:
     run(cfg.out, cfg.episodes, seed=cfg.seed, randomize_dynamics=cfg.randomize_dynamics)
 
 
+def _track(cfg) -> None:
+    from quadwbg_ms.eval.track import run
+
+    run(cfg)
+
+
+def _track_config():
+    from quadwbg_ms.eval.track import TrackEvalConfig
+
+    return TrackEvalConfig
+
+
 def _grasp(cfg) -> None:
     from quadwbg_ms.eval.grasp import run
 
@@ -142,6 +154,7 @@ EVALUATIONS = {
     "pickup": (PickupEval, _pickup),
     "workspace": (WorkspaceEval, _workspace),
     "grasp": (_grasp_config(), _grasp),
+    "track": (_track_config(), _track),
     "loco": (LocoEval, _loco),
     "gorm-figure": (GormFigure, _gorm_figure),
 }
