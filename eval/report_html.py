@@ -167,7 +167,7 @@ def build_report(cfg: ReportConfig) -> Path:
 
     found = {name: _find(cfg.inputs, name) for name in
              ("pickup.json", "grasp.json", "pickup_oracle.json", "reach.json", "workspace.json", "loco.json",
-              "env.json")}
+              "env.json", "track.json")}
     if found["pickup.json"]:
         doc = json.loads(found["pickup.json"].read_text())
         videos = sorted((found["pickup.json"].parent / "videos").glob("*.mp4"))
@@ -187,6 +187,17 @@ def build_report(cfg: ReportConfig) -> Path:
         add("Top-1 grasp success (free-floating gripper)",
             f"Per category, {doc['trials']} trials per variant; the paper column is its whole-system pick-up rate.",
             _grasp_section(doc), command="quadwbg eval grasp --trials 30 --out DIR")
+    if found["track.json"]:
+        doc = json.loads(found["track.json"].read_text())
+        rows = [[c, st["trajectories"], st["frames_scored"], "–" if st["mean_iou"] is None else f"{st['mean_iou']:.3f}",
+                 st["losses"]] for c, st in [*doc["per_category"].items(), ("all", doc["overall"])]]
+        add("Mask tracking on rendered trajectories",
+            f"IoU of the tracked mask vs the renderer's segmentation, {doc['settings']['frames']}-frame approach "
+            f"trajectories, seeds {doc['seeds']}, heights {doc['settings']['heights']}; a lost target scores 0 "
+            f"from then on. The issue's goal: mean IoU >= {doc['target_mean_iou']}.",
+            (["category", "trajectories", "frames", "mean IoU", "losses"], rows),
+            found["track.json"].parent / "track_iou.png",
+            "quadwbg eval track --trajectories-per-category 3 --out DIR")
     if found["workspace.json"]:
         doc = json.loads(found["workspace.json"].read_text())
         ours, paper = doc.get("figures", doc), doc.get("paper", {})

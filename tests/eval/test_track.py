@@ -40,10 +40,13 @@ def cup_env():
     env.close()
 
 
-def test_tracker_follows_the_cup_on_a_rendered_trajectory(cup_env):
+def test_tracker_follows_the_cup_on_a_rendered_trajectory(cup_env, tmp_path):
     """Six frames of the approach: every frame scored, the tracked mask overlaps the true one well,
-    and the table/JSON summary counts them."""
+    the table/JSON summary counts them, and the report shows them."""
+    import json
+
     from quadwbg_ms.control.manipulation import LookAtTracker
+    from quadwbg_ms.eval.report_html import ReportConfig, build_report
     from quadwbg_ms.perception import Perception, PerceptionConfig
     from quadwbg_ms.reach import ArmChain
 
@@ -59,6 +62,11 @@ def test_tracker_follows_the_cup_on_a_rendered_trajectory(cup_env):
     doc = summarise([dict(record, category="Cup", height_m=0.0)], cfg, [3])
     assert doc["per_category"]["Cup"]["frames_scored"] == len(record["ious"])
     assert doc["overall"]["mean_iou"] == pytest.approx(sum(record["ious"]) / len(record["ious"]))
+    (tmp_path / "track.json").write_text(json.dumps(doc))
+    build_report(ReportConfig(out=tmp_path / "report", inputs=(tmp_path,), sample_frame=False))
+    page = (tmp_path / "report" / "report.md").read_text()
+    assert "Mask tracking on rendered trajectories" in page
+    assert f"| Cup | 1 | {len(record['ious'])} | {doc['overall']['mean_iou']:.3f} | 0 |" in page
 
 
 @pytest.mark.parametrize("field, value, message", [
