@@ -40,8 +40,12 @@ class FlowTrackerConfig:
     """Log-odds added for depth inside (subtracted twice for outside) the target range."""
     depth_tolerance_m: float = 0.02
     """Margin around the target's depth range."""
-    min_area_px: int = 30
-    """Below this many pixels the target counts as lost / out of view."""
+    min_area_px: int = 8
+    """Below this many pixels the target counts as lost / out of view (an absolute floor: a target
+    annotated 3 m away covers only 30-60 px at 424x240)."""
+    min_area_fraction: float = 0.3
+    """Lost if the new mask covers less than this share of the previous one (a sudden collapse,
+    not the gradual shrinking of a target moving away)."""
     min_in_view_fraction: float = 0.25
     """Lost if less than this share of the previous mask's flow lands inside the image."""
     min_mean_colour_llr: float = 0.0
@@ -150,8 +154,10 @@ class FlowTracker:
         mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)) > 0
         mask = self._keep_supported_components(mask, core)
-        if mask.sum() < c.min_area_px:
-            raise TargetOutOfViewError(f"tracked mask shrank to {int(mask.sum())} px (< {c.min_area_px})")
+        area, prev_area = int(mask.sum()), int(self._mask.sum())
+        if area < c.min_area_px or area < c.min_area_fraction * prev_area:
+            raise TargetOutOfViewError(f"tracked mask shrank to {area} px (previous frame {prev_area} px, "
+                                       f"limits {c.min_area_px} px and {c.min_area_fraction:.0%})")
         mean_llr = float(colour_llr[mask].mean())
         if mean_llr < c.min_mean_colour_llr:
             raise TargetOutOfViewError(f"tracked region no longer looks like the target (colour LLR {mean_llr:.2f})")

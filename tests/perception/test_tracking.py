@@ -8,6 +8,7 @@ from quadwbg_ms.perception import (
     AnnotationSegmenter,
     EmptyMaskError,
     FlowTracker,
+    FlowTrackerConfig,
     InvalidAnnotationError,
     NotInitialisedError,
     Segmenter,
@@ -77,6 +78,25 @@ def test_target_out_of_view_raises(rig):
     assert len(ious) >= 2 and ious[0] > 0.8  # tracked while visible, raised once gone
     assert np.count_nonzero(views[len(ious) + 1].seg_gt == TARGET_ID) < 0.3 * np.count_nonzero(
         views[0].seg_gt == TARGET_ID)
+
+
+def test_small_far_target_is_tracked(rig):
+    """A target 5.5 m away covers ~36 px (a ball at the far end of the pick-up placement covers 30-60 px
+    at 424x240): it is tracked, not declared lost; an absolute 30 px floor would drop it."""
+    scene = tabletop_scene("cylinder")
+    views = [render_view(scene, rig, look_at(np.array([0.03 * k, -5.5, 0.5]), np.array([0.0, 0.0, 0.03])), seed=k)
+             for k in range(5)]
+    assert all(30 <= np.count_nonzero(v.seg_gt == TARGET_ID) <= 45 for v in views)
+
+    def track_all(config):
+        tracker = FlowTracker(config)
+        rgb_ir, depth, _ = _inputs(views[0])
+        tracker.init(rgb_ir, depth, views[0].seg_gt == TARGET_ID)
+        return [mask_iou(tracker.track(*_inputs(v)[:2]), v.seg_gt == TARGET_ID) for v in views[1:]]
+
+    assert min(track_all(FlowTrackerConfig())) > 0.45
+    with pytest.raises(TargetOutOfViewError):
+        track_all(FlowTrackerConfig(min_area_px=30, min_area_fraction=0.0))
 
 
 def test_bad_annotations_and_state(cylinder_view):
