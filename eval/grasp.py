@@ -74,7 +74,7 @@ def execute_grasp(env, tcp_world: np.ndarray) -> str:
     for name, offset in (("pre", -PRE_GRASP_M * approach), ("grasp", np.zeros(3)), ("lift", [0, 0, LIFT_M])):
         pose = tcp_world.copy()
         pose[:3, 3] += offset
-        poses[name] = tcp_pose_to_qpos(torch.as_tensor(pose, dtype=torch.float32)[None])[0].numpy()
+        poses[name] = tcp_pose_to_qpos(torch.as_tensor(pose, dtype=torch.float64)[None])[0].numpy()
     qpos = u.agent.robot.get_qpos().clone()
     qpos[0, :6] = torch.as_tensor(poses["pre"])
     qpos[0, 6:] = 0.0425

@@ -10,8 +10,9 @@ how well the contact normals oppose each other along the closing line (unseen fa
 occluded-side prior, parallel to a seen opposite face, or a rim's parallel wall), times
 the contact patch across the pads and the engagement along them; candidates whose re-centred
 gripper (fingers swept from the full opening) hits the target are dropped. Stage 2 (best
-candidates only): reject those whose fingers, palm or approach corridor hit the scene or
-the target's mirrored unseen back, or that would squeeze scene points. Then threshold
+candidates only; with gravity known, those whose fingers reach below the support are dropped
+first): reject those whose fingers, palm or approach corridor hit the scene or the target's
+mirrored unseen back (ignored if it blocks every grasp), or that would squeeze scene points. Then threshold
 (without the centring term), score, NMS. Every stage is one batched numpy operation over
 candidates x points.
 """
@@ -82,7 +83,14 @@ class GraspDetectorConfig:
     """Length scale of the centring term ``exp(-(d / sigma)^2)``."""
     mirror_unseen_back: bool = True
     """Collision-check the fingers also against the target's visible points mirrored behind it
-    (a stand-in for its unseen back, see :func:`_mirror_unseen_back`)."""
+    (a stand-in for its unseen back, see :func:`_mirror_unseen_back`). If that leaves no grasp
+    (the mirror is wrong for concave targets: a bowl's mirrored near wall lies outside its far
+    rim), the check is repeated against the visible points and the scene only."""
+    support_clearance_m: float = 0.003
+    """With gravity known, the fingers at the grasp width may reach at most this far below the
+    support (see :meth:`AntipodalGraspDetector._above_support`): the support under and behind
+    the target is often occluded, so the scene check alone lets a finger pass under it (a
+    closing line nearly along gravity, pinching a bowl between its rim and the floor)."""
     min_contact_extent_m: float = 0.012
     """Contact patch length across the pads (along their height) for full quality; shorter
     patches scale a contact's quality down linearly. A pad that meets the target only at a
@@ -237,12 +245,16 @@ class AntipodalGraspDetector:
         uncentred = quality * ((1.0 - c.approach_weight) + c.approach_weight * approach_align)
         score = uncentred * ((1.0 - c.centre_weight) + c.centre_weight * centring)
         keep = uncentred >= c.min_score
+        if down is not None:
+            keep &= self._above_support(obj, scene, down, R, t, width)
         order = np.argsort(-score[keep])[: c.stage2_candidates]
         R, t, width, score = (x[keep][order] for x in (R, t, width, score))
         if len(t) == 0:
             return GraspGroup()
-        solid = np.concatenate([obj, _mirror_unseen_back(obj, vp)]) if c.mirror_unseen_back else obj
-        free = self._collision_free(solid, scene, R, t, width)
+        free = self._collision_free(obj, scene, R, t, width)
+        if c.mirror_unseen_back and free.any():
+            with_back = free & self._collision_free(_mirror_unseen_back(obj, vp), np.zeros((0, 3)), R, t, width)
+            free = with_back if with_back.any() else free
         n = int(free.sum())
         if n == 0:
             logger.debug("all %d grasp candidates collide", len(t))
@@ -362,6 +374,26 @@ class AntipodalGraspDetector:
                                        np.full(len(t), c.fingertip_depth_m), open_width)
         ok &= ~hit.any(axis=1)
         return R[ok], t_new[ok], width[ok], quality[ok]
+
+    def _above_support(self, obj: np.ndarray, scene: np.ndarray, down: np.ndarray, R: np.ndarray,
+                       t: np.ndarray, width: np.ndarray) -> np.ndarray:
+        """Candidates whose fingers stay above the support. Shape: (C,)
+
+        The support height is the lower of the target's lowest visible point and the 5th
+        percentile of the nearby scene points (the floor or table around it: a ball's lowest
+        visible point lies well above its support).
+        """
+        c, g = self.config, self.config.gripper
+        up = -np.asarray(down, float) / np.linalg.norm(down)
+        support = float(np.min(obj @ up))
+        if scene.shape[0] >= 20:
+            support = min(support, float(np.quantile(scene @ up, 0.05)))
+        along = R.transpose(0, 2, 1) @ up  # up in each gripper frame, (C, 3)
+        d = c.fingertip_depth_m
+        half_span = width / 2 + g.finger_thickness_m  # at the grasp width: a lightly brushed floor is harmless
+        lowest = t @ up + np.minimum(d * along[:, 0], (d - g.finger_length_m) * along[:, 0]) \
+            - half_span * np.abs(along[:, 1]) - 0.5 * g.finger_height_m * np.abs(along[:, 2])
+        return lowest >= support - c.support_clearance_m
 
     def _collision_free(self, obj, scene, R, t, width) -> np.ndarray:
         """Stage 2: no point in fingers / palm / corridor, no scene point between the pads."""

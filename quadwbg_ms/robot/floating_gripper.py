@@ -31,9 +31,13 @@ def tcp_pose_to_qpos(tcp_pose: torch.Tensor) -> torch.Tensor:
     """
     rot = tcp_pose[:, :3, :3]
     base = tcp_pose[:, :3, 3] - rot[:, :, 0] * spec.GRIPPER.tcp_x_m
-    b = torch.asin((-rot[:, 2, 0]).clamp(-1.0, 1.0))
+    # cos b from the first column's horizontal part, not from asin(-r20): near a vertical approach
+    # asin is ill-conditioned (a rotation orthonormal to 1e-7, as float32 frames give, put cos b at
+    # ~5e-4, off the lock branch, and the yaw came from rounding noise)
+    cos_b = torch.hypot(rot[:, 0, 0], rot[:, 1, 0])
+    b = torch.atan2(-rot[:, 2, 0], cos_b)
     # approach (x) vertical: gimbal lock, only a -/+ c is defined (from the closing axis y); take c = 0
-    lock = torch.cos(b) < 1e-4
+    lock = cos_b < 1e-4
     a = torch.where(lock, torch.atan2(-rot[:, 0, 1], rot[:, 1, 1]), torch.atan2(rot[:, 1, 0], rot[:, 0, 0]))
     c = torch.where(lock, torch.zeros_like(b), torch.atan2(rot[:, 2, 1], rot[:, 2, 2]))
     return torch.cat([base, torch.stack([a, b, c], dim=1)], dim=1)

@@ -97,3 +97,40 @@ def test_transform_helpers_consistent(cylinder_view):
     obj, _ = _stereo_clouds(cylinder_view)
     world = transform_points(cylinder_view.T_world_from_irleft, obj)
     assert np.median(_axis_distance(world)) == pytest.approx(CYL_RADIUS, abs=0.004)
+
+
+def _box_cloud(size, centre, n=3000, seed=0):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-1.0, 1.0, (n, 3))
+    face = rng.integers(0, 3, n)
+    pts[np.arange(n), face] = np.sign(pts[np.arange(n), face])
+    return pts * np.asarray(size) / 2 + centre
+
+
+def test_fingers_stay_above_the_support():
+    from quadwbg_ms.perception import GraspDetectorConfig
+
+    det = AntipodalGraspDetector(GraspDetectorConfig())
+    down = np.array([0.0, 0.0, -1.0])
+    obj = _box_cloud((0.05, 0.05, 0.05), [0.0, 0.0, 0.025])  # a cube on the floor (z = 0)
+    floor = np.c_[np.random.default_rng(1).uniform(-0.15, 0.15, (400, 2)), np.zeros(400)]
+    top_down = np.array([[0, 1, 0], [0, 0, -1], [-1, 0, 0]], float)  # columns: approach -z, closing x
+    vertical_closing = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], float)  # approach x, closing -z
+    R = np.stack([top_down, vertical_closing])
+    t = np.array([[0.0, 0.0, 0.045], [0.0, 0.0, 0.02]])
+    ok = det._above_support(obj, floor, down, R, t, np.array([0.06, 0.06]))
+    assert ok.tolist() == [True, False]  # fingertips 2.5 cm up / a finger 2 cm under the floor
+
+
+def test_mirror_is_dropped_when_it_blocks_every_grasp(monkeypatch):
+    # a concave target's mirrored "back" can block every grasp (a bowl's rim): the detector then
+    # checks against the visible points and the scene only, instead of returning no grasp
+    import quadwbg_ms.perception.grasp_detector as gd
+
+    obj = _box_cloud((0.04, 0.06, 0.04), [0.0, 0.0, 0.5])
+    plain = AntipodalGraspDetector(gd.GraspDetectorConfig(mirror_unseen_back=False)).detect(obj)
+    assert len(plain) >= 1
+    blob = np.random.default_rng(2).uniform(-0.15, 0.15, (3000, 3)) + [0.0, 0.0, 0.5]
+    monkeypatch.setattr(gd, "_mirror_unseen_back", lambda o, vp: blob)
+    fallback = AntipodalGraspDetector().detect(obj)
+    assert np.array_equal(fallback.to_array(), plain.to_array())

@@ -41,3 +41,22 @@ def test_round_trip(pitch, yaw):
     target[:3, 3] = torch.tensor([0.3, -0.2, 0.5], dtype=torch.float64)
     back = _pose_from_qpos(tcp_pose_to_qpos(target[None])[0])
     assert torch.allclose(back, target, atol=1e-6)
+
+
+def test_near_vertical_float32_pose_keeps_its_yaw():
+    """Top-down poses as they come out of float32 camera frames (orthonormal to ~1e-7, approach a
+    hair off vertical) keep their closing axis; asin(-r20) put them off the gimbal-lock branch and
+    read the yaw from rounding noise (up to 90 deg off)."""
+    gen = torch.Generator().manual_seed(0)
+    worst = 0.0
+    for _ in range(200):
+        yaw = float(torch.empty(1).uniform_(-math.pi, math.pi, generator=gen))
+        x = torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64) + 1e-6 * torch.randn(3, generator=gen,
+                                                                                     dtype=torch.float64)
+        y = torch.tensor([math.cos(yaw), math.sin(yaw), 0.0], dtype=torch.float64)
+        target = torch.eye(4, dtype=torch.float64)
+        target[:3, 0], target[:3, 1] = x, y
+        target[:3, 2] = torch.linalg.cross(x / x.norm(), y)
+        back = _pose_from_qpos(tcp_pose_to_qpos(target.float()[None])[0].double())
+        worst = max(worst, math.degrees(math.acos(min(1.0, float(back[:3, 1] @ y)))))
+    assert worst < 0.1
