@@ -11,7 +11,9 @@ random joint targets. Figures per command dimension (vx, vy, yaw rate, height, p
 * ``fall_rate`` (fraction of episodes where the trunk fell or tipped), ``mean_torque_nm``
   (mean |tau| of the 12 leg drives, PD torque from target and state, sampled at 50 Hz).
 
-Writes ``loco.json`` (figures, settings, seeds, episode counts, package version) and
+``randomize_dynamics`` applies the task's Table I randomisation; ``randomize_only`` just some of its
+factors (per-factor diagnosis, :func:`randomization`). Writes ``loco.json`` (figures, settings,
+the randomisation used, seeds, episode counts, package version) and
 ``loco_traces.png`` (commanded vs achieved traces of the first episode).
 """
 
@@ -34,14 +36,50 @@ DIMS = ("vx_m_s", "vy_m_s", "yaw_rate_rad_s", "height_m", "pitch_rad")
 SETTLE_S = 1.0
 
 
-def make_env(randomize_dynamics: bool, arm_motion: bool = True):
+FACTORS = {
+    "friction": ("friction_range", (1.5, 1.5)),
+    "base_payload": ("base_payload_kg", (0.0, 0.0)),
+    "com_x": ("com_offset_x_m", (0.0, 0.0)),
+    "com_yz": ("com_offset_yz_m", (0.0, 0.0)),
+    "gripper_payload": ("gripper_payload_kg", (0.0, 0.0)),
+    "motor_strength": ("motor_strength", (1.0, 1.0)),
+    "latency": ("latency_s", (0.0, 0.0)),
+}
+"""Table I factors of ``Loco5DRandomization`` by short name: (field, the nominal range that switches it off)."""
+
+
+def randomization(randomize_dynamics: bool, only: str = ""):
+    """The task's Table I randomisation; ``only`` (comma-separated :data:`FACTORS` names, optionally
+    ``name=lo:hi`` to narrow the range, e.g. ``base_payload=20:20``) keeps just those factors and
+    holds the others at their nominal values (friction 1.5, no payload or offset, full strength, no
+    latency). Observation noise stays on whenever the randomisation is."""
+    from quadwbg_ms.tasks.loco5d import Loco5DRandomization
+
+    if not only:
+        return Loco5DRandomization(enabled=randomize_dynamics)
+    kw = {field: nominal for field, nominal in FACTORS.values()}
+    for item in only.split(","):
+        name, _, bounds = item.strip().partition("=")
+        if name not in FACTORS:
+            raise ValueError(f"unknown factor {name!r}; available: {', '.join(FACTORS)}")
+        field = FACTORS[name][0]
+        default = getattr(Loco5DRandomization, field)
+        if bounds:
+            lo, _, hi = bounds.partition(":")
+            default = (float(lo), float(hi or lo))
+        kw[field] = default
+    return Loco5DRandomization(enabled=True, **kw)
+
+
+def make_env(randomize_dynamics: bool, arm_motion: bool = True, only: str = ""):
     import gymnasium as gym
 
     import quadwbg_ms  # noqa: F401
     import quadwbg_ms.tasks.loco5d  # noqa: F401
-    from quadwbg_ms.tasks.loco5d import Loco5DConfig, Loco5DRandomization
+    from quadwbg_ms.tasks.loco5d import Loco5DConfig
 
-    cfg = Loco5DConfig(arm_motion=arm_motion, randomization=Loco5DRandomization(enabled=randomize_dynamics))
+    randomize_dynamics = randomize_dynamics or bool(only)
+    cfg = Loco5DConfig(arm_motion=arm_motion, randomization=randomization(randomize_dynamics, only))
     return gym.make("QuadWBG-Loco5D-v1", obs_mode="state", loco_config=cfg,
                     reconfiguration_freq=1 if randomize_dynamics else 0), cfg
 
@@ -124,13 +162,15 @@ def _plot(trace: dict, path: Path, control_hz: float) -> None:
 
 
 def run(out_dir: Path, episodes: int = 20, controllers=("model_based",), seed: int = 0,
-        randomize_dynamics: bool = False) -> dict:
-    """Evaluate each controller over ``episodes`` episodes (seeds seed..seed+episodes-1)."""
+        randomize_dynamics: bool = False, randomize_only: str = "") -> dict:
+    """Evaluate each controller over ``episodes`` episodes (seeds seed..seed+episodes-1);
+    ``randomize_only`` restricts Table I to some factors (see :func:`randomization`)."""
     from quadwbg_ms.tasks.base import CONTROL_FREQ_HZ
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    env, task_cfg = make_env(randomize_dynamics)
+    env, task_cfg = make_env(randomize_dynamics, only=randomize_only)
+    randomize_dynamics = task_cfg.randomization.enabled
     results, rows = {}, []
     try:
         for name in controllers:
@@ -144,7 +184,8 @@ def run(out_dir: Path, episodes: int = 20, controllers=("model_based",), seed: i
                 falls += tr["fallen"]
                 torques.append(tr["torque"].mean())
                 if not tr["fallen"]:
-                    e, ea = tracking_errors(tr["command"], tr["achieved"], CONTROL_FREQ_HZ, task_cfg.gait.period_s)
+                    period = ctrl_cfg.get("gait", {}).get("period_s", task_cfg.gait.period_s)
+                    e, ea = tracking_errors(tr["command"], tr["achieved"], CONTROL_FREQ_HZ, period)
                     errs.append(e)
                     errs_avg.append(ea)
                 traces.append(tr)
@@ -169,9 +210,10 @@ def run(out_dir: Path, episodes: int = 20, controllers=("model_based",), seed: i
                 ["controller", "episodes", "fall rate", *DIMS, "vx avg", "vy avg", "yaw avg", "|tau| Nm"], rows)
     doc = dict(result_header("eval_loco", seeds=list(range(seed, seed + episodes)), trials=episodes, settings=dict(
         episode_s=20.0, command_resample_s=task_cfg.command_resample_s, settle_s=SETTLE_S, arm_motion=True,
-        randomize_dynamics=randomize_dynamics, terrain="flat")), results=results)
+        randomize_dynamics=randomize_dynamics, randomize_only=randomize_only,
+        randomization=asdict(task_cfg.randomization), terrain="flat")), results=results)
     (out_dir / "loco.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
     return doc
 
 
-__all__ = ["DIMS", "POLICIES", "run", "run_episode", "tracking_errors"]
+__all__ = ["DIMS", "FACTORS", "POLICIES", "randomization", "run", "run_episode", "tracking_errors"]

@@ -48,6 +48,9 @@ class LocoEval:
     """First seed; episode k uses seed + k."""
     randomize_dynamics: bool = False
     """Apply the paper's Table I randomisation (friction, payloads, CoM, motor strength, latency)."""
+    randomize_only: str = ""
+    """Only these Table I factors (comma-separated: friction, base_payload, com_x, com_yz,
+    gripper_payload, motor_strength, latency; ``name=lo:hi`` narrows a range), others nominal."""
 
 
 def _loco(cfg: LocoEval) -> None:
@@ -55,7 +58,8 @@ def _loco(cfg: LocoEval) -> None:
 
     if cfg.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {cfg.episodes}")
-    run(cfg.out, cfg.episodes, seed=cfg.seed, randomize_dynamics=cfg.randomize_dynamics)
+    run(cfg.out, cfg.episodes, seed=cfg.seed, randomize_dynamics=cfg.randomize_dynamics,
+        randomize_only=cfg.randomize_only)
 
 
 def _track(cfg) -> None:

@@ -16,7 +16,10 @@ height m, pitch rad positive nose down) with no training. Each 50 Hz control ste
    stance legs get a load feed-forward ``-J^T F / Kp`` (their share of the weight), without
    which each loaded leg sags, its foot slides under the hip at touchdown and the trot
    ratchets the robot backwards (measured 0.2-0.7 m/s at zero command);
-   posture commands are slew-rate limited (0.25 m/s, 0.6 rad/s);
+   posture commands are slew-rate limited (0.15 m/s, 0.6 rad/s);
+   a roll integrator (on the low-passed measured roll) tilts the stance legs against a lopsided
+   load, and an online CoM-offset estimate (driven by the low-passed pitch and roll the stance
+   legs need) shifts the nominal feet under the CoM -- both from the IMU attitude only;
 5. the caller sends the targets to the agent's ``pd_joint_pos`` leg controller.
 
 All state is batched over envs (no Python loops over envs); :meth:`reset` takes a mask, so
@@ -46,15 +49,17 @@ from quadwbg_ms.robot import spec
 class ModelBased5DConfig:
     """Gains of the model-based 5D controller."""
 
-    gait: GaitConfig = field(default_factory=GaitConfig)
-    """Gait timing and swing shape."""
+    gait: GaitConfig = field(default_factory=lambda: GaitConfig(period_s=0.38, duty=0.6, raibert_gain_s=0.2))
+    """Gait timing and swing shape: a faster trot than the task's clock (0.45 s), with 20 % four-leg
+    support and a stronger Raibert velocity feedback; against Table I these cut the falls most
+    (``quadwbg eval loco --randomize-dynamics``, README "Locomotion")."""
     control_dt_s: float = 0.02
     """Control period (s): one env step at 50 Hz."""
     velocity_filter_s: float = 0.15
     """Time constant of the low-pass filter on the measured velocities (s)."""
     velocity_ki_per_s: float = 0.5
     """Integral gain on the (filtered) vx, vy, yaw-rate errors (1/s)."""
-    height_ki_per_s: float = 3.0
+    height_ki_per_s: float = 1.0
     """Integral gain on the trunk-height error (1/s)."""
     pitch_ki_per_s: float = 3.0
     """Integral gain on the trunk-pitch error (1/s)."""
@@ -62,7 +67,7 @@ class ModelBased5DConfig:
     """Bounds of the vx (m/s), vy (m/s), yaw-rate (rad/s) integrators."""
     max_height_correction_m: float = 0.08
     max_pitch_correction_rad: float = 0.15
-    height_rate_limit_m_s: float = 0.25
+    height_rate_limit_m_s: float = 0.15
     """Slew-rate limit on the commanded height (m/s): a step in h becomes a ramp."""
     pitch_rate_limit_rad_s: float = 0.6
     """Slew-rate limit on the commanded pitch (rad/s)."""
@@ -78,6 +83,20 @@ class ModelBased5DConfig:
     """Scale of the stance-load feed-forward ``-J^T F / Kp`` added to the stance-leg targets (0 = off):
     without it a loaded leg sags, its foot slides forward under the hip at each touchdown and the
     trot ratchets the body backwards (measured ~0.2-0.7 m/s at zero command)."""
+    roll_ki_per_s: float = 1.0
+    """Integral gain on the measured trunk roll (commanded roll is 0): the stance legs are set for a
+    body rolled by the integrator, which removes the sag of the more loaded side (1/s)."""
+    max_roll_correction_rad: float = 0.15
+    com_shift_gain: float = 0.5
+    """Rate of the online CoM-offset estimate per rad of pitch / roll the stance legs need (pitch
+    integrator plus pitch error, roll integrator minus roll, both low-passed) (m / (rad s)); 0 = off.
+    The nominal feet, hence the Raibert touchdown points, move by the estimate, so the support
+    centres under the CoM again."""
+    attitude_filter_s: float = 0.3
+    """Time constant of the low-pass filter on roll and on the pitch the stance legs need, which the
+    roll integrator and the CoM-shift estimate use (removes the trot's within-cycle rocking) (s)."""
+    max_com_shift_m: tuple[float, float] = (0.2, 0.15)
+    """Bounds of the CoM-shift estimate, x and y (m)."""
     target_lead_s: float = 0.0
     """Joint targets lead the planned joint trajectory by ``lead * qdot_planned``: compensates the
     velocity lag of the position-only PD drive (Kd / Kp = 0.02 s for the B1's legs) (s)."""
@@ -150,6 +169,11 @@ class ModelBased5DController:
         self.phase = torch.zeros(n, device=self.device)
         self.correction = torch.zeros(n, 5, device=self.device)
         self.velocity_filtered = torch.zeros(n, 3, device=self.device)
+        self.roll_correction = torch.zeros(n, device=self.device)
+        self.attitude_filtered = torch.zeros(n, 2, device=self.device)
+        """Low-passed [pitch the stance legs need beyond the command, measured roll] (rad)."""
+        self.com_shift = torch.zeros(n, 2, device=self.device)
+        """Online estimate of the CoM's planar offset from the trunk origin, level heading frame (m)."""
         self.foot_xy = self.nominal_body[None, :, :2].repeat(n, 1, 1)
         self.liftoff_xy = self.foot_xy.clone()
         self.was_stance = torch.ones(n, 4, dtype=torch.bool, device=self.device)
@@ -164,6 +188,9 @@ class ModelBased5DController:
         self.phase[mask] = 0.0
         self.correction[mask] = 0.0
         self.velocity_filtered[mask] = 0.0
+        self.roll_correction[mask] = 0.0
+        self.com_shift[mask] = 0.0
+        self.attitude_filtered[mask] = 0.0
         self.foot_xy[mask] = self.nominal_body[:, :2]
         self.liftoff_xy[mask] = self.nominal_body[:, :2]
         self.was_stance[mask] = True
@@ -196,13 +223,15 @@ class ModelBased5DController:
         command = self._limit_posture_rate(command, measured)
         alpha = 1.0 - float(torch.exp(torch.tensor(-dt / cfg.velocity_filter_s)))
         self.velocity_filtered += alpha * (measured[:, :3] - self.velocity_filtered)
-        self._integrate(command, measured)
+        rpy = roll_pitch_yaw(state.quat_wxyz.to(self.device))
+        self._integrate(command, measured, rpy[:, 0])
         eff = command + self.correction
         height, pitch = eff[:, 3], eff[:, 4]
 
         cos_p = torch.cos(pitch)[:, None]
         nominal_xy = self.nominal_body[None, :, :2].repeat(self.num_envs, 1, 1)
         nominal_xy[..., 0] = nominal_xy[..., 0] * cos_p
+        nominal_xy = nominal_xy + self.com_shift[:, None, :]
         # stance: the foot stays on the ground while the body moves over it
         rel = eff[:, None, :2] + eff[:, 2, None, None] * torch.stack([-self.foot_xy[..., 1], self.foot_xy[..., 0]], -1)
         stance_xy = self.foot_xy - rel * dt
@@ -221,8 +250,8 @@ class ModelBased5DController:
         z_stance = (-height + spec.FOOT_RADIUS_M)[:, None].expand(-1, 4)
         z_swing = (-measured[:, 3] + spec.FOOT_RADIUS_M - cfg.touchdown_depth_m)[:, None] \
             + swing_height(swing_s, gait.clearance_m)
-        p_stance = _level_to_body(torch.cat([self.foot_xy, z_stance[..., None]], dim=-1), pitch)
-        rpy = roll_pitch_yaw(state.quat_wxyz.to(self.device))
+        p_stance = _level_to_body(torch.cat([self.foot_xy, z_stance[..., None]], dim=-1), pitch,
+                                  self.roll_correction if cfg.roll_ki_per_s else None)
         p_swing = _level_to_body(torch.cat([self.foot_xy, z_swing[..., None]], dim=-1), rpy[:, 1], rpy[:, 0])
         planned = leg_ik(torch.where(stance[..., None], p_stance, p_swing))
         if cfg.load_feedforward:
@@ -251,9 +280,25 @@ class ModelBased5DController:
         torque = -torch.einsum("nlij,nli->nlj", leg_jacobian(leg_q), force)  # joint torques the drive must give
         return (torque / self.cfg.leg_kp_nm_rad).reshape(-1, 12)
 
-    def _integrate(self, command: torch.Tensor, measured: torch.Tensor) -> None:
+    def _integrate(self, command: torch.Tensor, measured: torch.Tensor, roll: torch.Tensor) -> None:
         cfg, dt = self.cfg, self.cfg.control_dt_s
         err = torch.cat([command[:, :3] - self.velocity_filtered, command[:, 3:] - measured[:, 3:]], dim=1)
+        if cfg.roll_ki_per_s or cfg.com_shift_gain:
+            # pitch the stance legs need beyond the command (nose down > 0 when the front is heavy) and
+            # roll (left down < 0 when the left is heavy), low-passed over about a gait cycle
+            need_pitch = -(self.correction[:, 4] + err[:, 4])
+            alpha = 1.0 - float(torch.exp(torch.tensor(-dt / cfg.attitude_filter_s)))
+            self.attitude_filtered += alpha * (torch.stack([need_pitch, roll], dim=1) - self.attitude_filtered)
+            roll_f = self.attitude_filtered[:, 1]
+            if cfg.roll_ki_per_s:
+                self.roll_correction = (self.roll_correction - cfg.roll_ki_per_s * roll_f * dt).clamp(
+                    -cfg.max_roll_correction_rad, cfg.max_roll_correction_rad)
+            if cfg.com_shift_gain:
+                # the CoM sits forward / left of the support centre: move the feet that way
+                need = torch.stack([self.attitude_filtered[:, 0], self.roll_correction - roll_f], dim=1)
+                bound = torch.tensor(cfg.max_com_shift_m, device=self.device)
+                self.com_shift = torch.maximum(torch.minimum(self.com_shift + cfg.com_shift_gain * need * dt, bound),
+                                               -bound)
         gains = torch.tensor([cfg.velocity_ki_per_s] * 3 + [cfg.height_ki_per_s, cfg.pitch_ki_per_s],
                              device=self.device)
         bound = torch.tensor([*cfg.max_velocity_correction, cfg.max_height_correction_m,

@@ -42,6 +42,26 @@ def test_controller_is_batched_and_resets_per_env():
     assert ctrl.phase[1] == 0 and ctrl.phase[0] > 0
 
 
+def test_roll_integrator_and_com_shift_follow_a_heavy_front_left():
+    """A trunk rolled left-down and pitched nose-down (what a CoM forward-left does to it) makes
+    the roll integrator lift the left side and the CoM estimate move the feet forward-left."""
+    cfg = ModelBased5DConfig(roll_ki_per_s=1.0, com_shift_gain=0.5)
+    ctrl = ModelBased5DController(2, cfg)
+    state = _standing_state(2)
+    tilt = torch.tensor([-0.05, 0.05])  # roll (left down), pitch (nose down) of env 0; env 1 level
+    half = tilt / 2
+    q = torch.stack([torch.cos(half[0]) * torch.cos(half[1]), torch.sin(half[0]) * torch.cos(half[1]),
+                     torch.cos(half[0]) * torch.sin(half[1]), -torch.sin(half[0]) * torch.sin(half[1])])
+    state.quat_wxyz[0] = q
+    command = torch.tensor([[0.0, 0.0, 0.0, 0.54, 0.0]]).repeat(2, 1)
+    for _ in range(50):
+        ctrl.act(command, state)
+    assert ctrl.roll_correction[0] > 0.01 and ctrl.com_shift[0, 0] > 0.005 and ctrl.com_shift[0, 1] > 0.005
+    assert ctrl.roll_correction[1].abs() < 1e-6 and torch.all(ctrl.com_shift[1].abs() < 1e-6)
+    ctrl.reset(torch.tensor([True, False]))
+    assert ctrl.roll_correction[0] == 0 and torch.all(ctrl.com_shift[0] == 0)
+
+
 @pytest.fixture(scope="module")
 def loco_env():
     import gymnasium as gym
