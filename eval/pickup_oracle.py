@@ -5,19 +5,26 @@ mode, ``pd_joint_pos``):
 
 1. reset with the trial's seed (object instance cycles through the category);
 2. **oracle base**: GORM (:class:`quadwbg_ms.reach.GORM`, default TCP RM) is built for an oracle
-   target — a top-down TCP pose at the object's ground-truth centre — with the support box as an
-   obstacle, and the robot is placed at the candidate **nearest** to its reset pose (position,
-   yaw, height, pitch; legs posed in closed form for that height and pitch, held by the leg PD:
-   the body stands, no locomotion controller, no planner policy). The arm starts looking at the
-   object (look-at IK to the ground-truth centre, camera in the tracking sphere) — the stand-in
-   for "the robot sees the target" at the start of the paper's pipeline;
+   target — a top-down TCP pose at the object's ground-truth centre; where that has no feasible
+   base (tall objects on the table: the fingers would be in the support), a horizontal side grasp
+   at the centre, then top-down at the top — with the support box as an obstacle, and the robot is
+   placed at the candidate **nearest** to its reset pose (position, yaw, height, pitch; legs posed
+   in closed form for that height and pitch, held by the leg PD: the body stands, no locomotion
+   controller, no planner policy). The arm starts looking at the object (look-at IK to the
+   ground-truth centre, camera in the tracking sphere) — the stand-in for "the robot sees the
+   target" at the start of the paper's pipeline;
 3. **perception**: first frame annotated with the ground-truth RGB mask (the human annotation);
    afterwards IR-stereo depth, tracked mask and detected grasps, one detection per high-level step
-   (8 env steps at 50 Hz) while the tracking controller keeps the camera on the target;
-4. **switch**: the top-scored grasp that reaches the RM threshold in the body frame switches to
-   grasping (else the top-1 is scored; ``tracking_high_level_steps`` without a switch = ``unreachable``);
-5. **grasping**: plan (IK + body/support collision) over the detected grasps (reachable ones
-   first), then pre-grasp -> grasp -> close -> lift with per-step re-targeting in the body frame.
+   (8 env steps at 50 Hz) while the tracking controller keeps the camera on the target; the grasps
+   of all detections so far are pooled (world frame, newest first);
+4. **switch**: candidates ranked by :func:`rank_candidates` (TCP near the centre estimated from the
+   tracked cloud, then RM-reachable, then detector score); the best reachable one switches to
+   grasping at the RM threshold. If none does within ``tracking_high_level_steps``, the planner is
+   run anyway (``plan_without_switch``: the base is fixed here, so IK + collision decide;
+   ``switched_by`` in the trial log says which), and ``unreachable`` if it finds nothing;
+5. **grasping**: plan (IK + body/support collision) over the ranked grasps, then the same grasps
+   backed off 1.5 / 3 cm along the approach; pre-grasp -> grasp -> close -> lift, the lift following
+   the joint path of the lift line the planner checked.
 
 Success = the task's own success (lifted > 0.35 m, TCP within 0.1 m, held 25 steps). Failure
 reasons: ``no_grasp``, ``unreachable``, ``ik_failure``, ``collision``, ``missed``, ``slipped``,
@@ -62,6 +69,15 @@ class PickupOracleConfig:
     """Detected grasps passed to the switch and the planner (best scores first)."""
     max_grasp_steps: int = 450
     """Env steps of the grasping phase before the trial ends."""
+    max_pool: int = 24
+    """Grasps kept over the tracking detections (newest first)."""
+    near_centre_m: float = 0.06
+    """Grasps with the TCP this close to the target's centre estimate are preferred (see ``_rank``)."""
+    back_off_m: tuple[float, ...] = (0.015, 0.03)
+    """Back-offs along the approach of the extra, shallower copies of the candidates (m)."""
+    plan_without_switch: bool = True
+    """When no grasp reached the RM threshold during tracking, plan over the grasps anyway (the base
+    is fixed in this evaluation, so the planner's IK + collision check decides); False: ``unreachable``."""
 
 
 def _pose_from_raw(raw: torch.Tensor) -> torch.Tensor:
@@ -89,6 +105,53 @@ def _step(u, legs: torch.Tensor, arm: torch.Tensor, fingers: float) -> None:
     from quadwbg_ms.tasks.base import step_without_obs
 
     step_without_obs(u, torch.cat([legs.float().reshape(-1), arm.float().reshape(-1), torch.tensor([float(fingers)])]))
+
+
+def _standable(height_m: torch.Tensor, pitch_rad: torch.Tensor, margin_rad: float = 0.02) -> torch.Tensor:
+    """Body heights / pitches inside the leg workspace (:func:`quadwbg_ms.control.commands.pitch_limit_rad`
+    plus ``margin_rad``). Shape: (K,), (K,) -> (K,) bool."""
+    from quadwbg_ms.control.commands import pitch_limit_rad
+    from quadwbg_ms.robot import spec
+
+    lo, hi = spec.BODY_HEIGHT_RANGE_M
+    return (pitch_rad.abs() <= pitch_limit_rad(height_m.float()).to(pitch_rad) + margin_rad) & \
+        (height_m >= lo) & (height_m <= hi)
+
+
+def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: torch.Tensor | None,
+                    threshold: float, near_centre_m: float):
+    """Candidates re-ordered for the planner: TCP within ``near_centre_m`` of the target's centre
+    estimate before farther (the task wants the TCP within 0.1 m of the object's centre while
+    lifted), and within each, RM-reachable (``reach >= threshold``) before not; the given (detector)
+    order within a near group, closest first within a far group.
+
+    Shape: (K, 4, 4), (K,), (3,) -> ordered poses (K, 4, 4), reachable flags (K,), reachabilities (K,).
+    """
+    ok = reach >= threshold
+    dist = torch.zeros_like(reach) if centre is None else \
+        torch.linalg.norm(grasps_world[:, :3, 3] - centre.to(grasps_world), dim=-1)
+    near = dist <= near_centre_m
+    # groups (near, reachable) first; the far groups by distance to the centre (closest first)
+    key = 10.0 * (2 * (~near).long() + (~ok).long()).to(reach) + torch.where(near, 0.0, dist.clamp(max=9.0))
+    order = torch.sort(key, stable=True).indices
+    return grasps_world[order], ok[order], reach[order]
+
+
+def _oracle_targets(centre: torch.Tensor, robot_xyz: torch.Tensor, half_height_m: float):
+    """Oracle TCP poses GORM places the base for, tried in turn until one has a feasible base:
+    top-down at the object's centre; a horizontal side grasp at the centre, approaching from the
+    robot's reset position (tall objects on a support: top-down at the centre puts the fingers in
+    the support); top-down 3 cm below the object's top. Yields (name, (4, 4) pose)."""
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    d = centre[:2] - robot_xyz[:2].to(DT)
+    d = d / torch.linalg.norm(d).clamp_min(1e-9)
+    side = torch.tensor([[d[0], -d[1], 0.0], [d[1], d[0], 0.0], [0.0, 0.0, 1.0]], dtype=DT)
+    top = centre.clone()
+    top[2] = centre[2] + max(half_height_m - 0.03, 0.0)
+    for name, rot, pos in (("top_centre", down, centre), ("side_centre", side, centre), ("top", down, top)):
+        pose = torch.eye(4, dtype=DT)
+        pose[:3, :3], pose[:3, 3] = rot, pos
+        yield name, pose
 
 
 class OracleTrialRunner:
@@ -127,15 +190,23 @@ class OracleTrialRunner:
         from quadwbg_ms.robot.legs import leg_qpos
 
         centre = u.object_centre().cpu().to(DT)
-        target = torch.eye(4, dtype=DT)[None].clone()
-        target[0, :3, :3] = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
-        target[0, :3, 3] = centre[0]
         base_now = _pose_from_raw(u.base_pose.raw_pose.cpu())
-        gorm = GORM.build(target, self.rm, _support_boxes(u, height_m), generator=generator)
-        if int(gorm.num_valid[0]) == 0:
-            raise NoBasePoseError("GORM found no feasible base pose")
-        _, base = gorm.nearest(base_now.float())
-        base = base.to(DT)
+        gorm, kind, base = None, None, None
+        for name, target in _oracle_targets(centre[0], base_now[0, :3, 3], float(u.object_half_height_m[0])):
+            gorm = GORM.build(target[None], self.rm, _support_boxes(u, height_m), generator=generator)
+            if int(gorm.num_valid[0]) == 0:
+                continue
+            # nearest candidate whose height and pitch the legs can stand in (GORM samples pitch over
+            # the full +-0.4 rad at every height; outside the leg workspace the body tips over)
+            world = gorm.candidates_world()[0].to(DT)  # (K, 4, 4)
+            dist = gorm.distances(base_now.float())[0].to(DT)
+            ok = _standable(world[:, 2, 3], torch.asin((-world[:, 2, 0]).clamp(-1.0, 1.0)))
+            ok &= torch.arange(len(dist)) < int(gorm.num_valid[0])
+            if bool(ok.any()):
+                kind, base = name, world[int(torch.where(ok, dist, torch.inf).argmin())][None]
+                break
+        if kind is None:
+            raise NoBasePoseError("GORM found no feasible base pose the legs can stand in")
         rot = base[0, :3, :3]
         yaw = math.atan2(float(rot[1, 0]), float(rot[0, 0]))
         pitch = math.asin(max(-1.0, min(1.0, float(-rot[2, 0]))))
@@ -155,7 +226,7 @@ class OracleTrialRunner:
         self.legs, self.q_cmd = legs, q_look
         for _ in range(self.cfg.settle_steps):
             _step(u, legs, q_look[0], spec.GRIPPER.max_opening_m / 2)
-        return dict(base_height_m=height, base_pitch_rad=pitch, base_yaw_rad=yaw,
+        return dict(base_height_m=height, base_pitch_rad=pitch, base_yaw_rad=yaw, gorm_target=kind,
                     gorm_reachability=float(gorm.reachability[0].max()))
 
     # ------------------------------------------------------------------ one trial
@@ -186,20 +257,20 @@ class OracleTrialRunner:
             self._remember(frame, base)
         except PerceptionError as exc:
             return dict(record, outcome=GraspFailure.NO_GRASP.label, reason=f"{type(exc).__name__}: {exc}")
-        candidates, visible = None, 0
-        frames = 0
+        pool, centre, visible, frames = None, None, 0, 0
+        candidates, switched_by = None, None
         for _ in range(self.cfg.tracking_high_level_steps):
-            grasps_world, target_world = self._grasps_world()
+            grasps_world, target_world, centre_now = self._grasps_world()
+            if centre_now is not None:
+                centre = centre_now
             if grasps_world is not None:
-                candidates = grasps_world
-                body = torch.linalg.inv(base) @ grasps_world
-                reach = self.rm.reachability(body).to(DT)
-                ok = reach >= self.switch_config.reachability_threshold
-                sel = int(ok.to(torch.long).argmax()) if bool(ok.any()) else 0
+                # this detection first, then the earlier ones (the object stays put until touched)
+                pool = grasps_world if pool is None else torch.cat([grasps_world, pool])[: self.cfg.max_pool]
+                candidates, ok, reach = self._rank(pool, base, centre)
+                sel = int(ok.to(torch.long).argmax()) if bool(ok.any()) else 0  # the switch sees the best reachable
                 record["reachability"] = float(reach[sel])
-                if bool(switch.update(body[sel:sel + 1])[0]):
-                    order = torch.cat([torch.nonzero(ok)[:, 0], torch.nonzero(~ok)[:, 0]])
-                    candidates = grasps_world[order]
+                if bool(switch.update(torch.linalg.inv(base) @ candidates[sel:sel + 1])[0]):
+                    switched_by = "rm"
                     break
             # tracking: 8 env steps of look-at control on the target centroid, then a new detection
             for _ in range(8):
@@ -219,8 +290,16 @@ class OracleTrialRunner:
         record.update(tracking_frames=frames, target_visible_frames=visible)
         if candidates is None:
             return dict(record, outcome=GraspFailure.NO_GRASP.label, seconds=time.perf_counter() - t0)
-        if not bool(switch.grasping[0]):
-            return dict(record, outcome=GraspFailure.UNREACHABLE.label, seconds=time.perf_counter() - t0)
+        if switched_by is None:
+            if not self.cfg.plan_without_switch:
+                return dict(record, outcome=GraspFailure.UNREACHABLE.label, seconds=time.perf_counter() - t0)
+            # the base is fixed here: the RM said no, the planner's IK + collision check has the last word
+            candidates, _, _ = self._rank(pool, base, centre)
+            switched_by = "planner"
+        record["switched_by"] = switched_by
+        if centre is not None:
+            record["grasp_to_centre_m"] = [round(float(d), 4) for d in
+                                           torch.linalg.norm(candidates[:, :3, 3] - centre, dim=-1)[:4]]
         return self._grasp(u, record, candidates, base, supports, arm_idx, t0)
 
     def _remember(self, frame, base: torch.Tensor) -> None:
@@ -228,23 +307,35 @@ class OracleTrialRunner:
         self._frame_T, self._frame_base, self._fresh = frame.T_base_from_cam, base.clone(), True
 
     def _grasps_world(self):
-        """Detected grasps (TCP poses, world; best first) and the target centroid (world) of the last
-        processed frame, or Nones (also when the last perception step failed)."""
+        """Detected grasps (TCP poses, world; best first), the target centroid (world) and the target's
+        box-centre estimate (world: mean x, y; mid-height of the seen points) of the last processed
+        frame, or Nones (also when the last perception step failed)."""
         from quadwbg_ms.perception import grasps_to_tcp_poses
         from quadwbg_ms.robot import spec
 
         out = self.perception.last_output
         if out is None or len(out.object_points) == 0 or not self._fresh:
-            return None, None
+            return None, None, None
         frame_T, base = self._frame_T, self._frame_base
         pts = out.object_points.mean(0)
         target_world = base[0] @ torch.as_tensor(frame_T @ np.append(pts, 1.0), dtype=DT)
+        cloud = torch.as_tensor(out.object_points, dtype=DT) @ torch.as_tensor(frame_T[:3, :3].T, dtype=DT) + \
+            torch.as_tensor(frame_T[:3, 3], dtype=DT)
+        cloud = cloud @ base[0, :3, :3].T + base[0, :3, 3]
+        centre = cloud.mean(0)
+        centre[2] = 0.5 * (cloud[:, 2].min() + cloud[:, 2].max())
         g = out.grasps[: self.cfg.max_candidates]
         if len(g) == 0:
-            return None, target_world[:3]
+            return None, target_world[:3], centre
         poses = [grasps_to_tcp_poses(g[i:i + 1], frame_T, float(g.depths[i]) - spec.GRIPPER.fingertip_beyond_tcp_m)[0]
                  for i in range(len(g))]
-        return base[0] @ torch.as_tensor(np.stack(poses), dtype=DT), target_world[:3]
+        return base[0] @ torch.as_tensor(np.stack(poses), dtype=DT), target_world[:3], centre
+
+    def _rank(self, grasps_world: torch.Tensor, base: torch.Tensor, centre: torch.Tensor | None):
+        """:func:`rank_candidates` with this runner's RM, threshold and ``near_centre_m``."""
+        reach = self.rm.reachability(torch.linalg.inv(base) @ grasps_world).to(DT)
+        return rank_candidates(grasps_world, reach, centre, self.switch_config.reachability_threshold,
+                               self.cfg.near_centre_m)
 
     def _look_at(self, u, target_world: torch.Tensor | None) -> None:
         """One look-at step of the arm command on a world point (none: the command stays)."""
@@ -259,30 +350,46 @@ class OracleTrialRunner:
 
     def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None) -> dict:
         from quadwbg_ms.control.manipulation import GraspFailure, Stage
+        from quadwbg_ms.control.manipulation.planning import offset_along_approach
 
+        # the same grasps backed off along the approach, tried after all of them (a grasp whose fingers
+        # touch the support or the floor in the collision model may be feasible a little shallower)
+        candidates = torch.cat([candidates] + [offset_along_approach(candidates, -d) for d in self.cfg.back_off_m])
         plan = self.planner.plan(self.q_cmd, candidates[None], base, supports)
         record.update(plan_failure=GraspFailure(int(plan.failure[0])).label,
                       candidate_failures=[GraspFailure(int(f)).label for f in plan.candidate_failure[0]])
         if int(plan.failure[0]) != int(GraspFailure.NONE):
-            return dict(record, outcome=GraspFailure(int(plan.failure[0])).label, seconds=time.perf_counter() - t0)
+            # planned without an RM switch and nothing feasible: the grasps were out of reach
+            label = GraspFailure.UNREACHABLE.label if record.get("switched_by") == "planner" else \
+                GraspFailure(int(plan.failure[0])).label
+            return dict(record, outcome=label, seconds=time.perf_counter() - t0)
         record["chosen_candidate"] = int(plan.index[0])
         ex = self._executor_cls(self.planner, 1)
-        ex.start(torch.ones(1, dtype=torch.bool), candidates[plan.index][None][0], self.q_cmd, plan.q_pre, supports)
-        success = False
+        ex.start(torch.ones(1, dtype=torch.bool), candidates[plan.index][None][0], self.q_cmd, plan.q_pre, supports,
+                 plan)
+        success, lost_stage, max_gain, steps = False, None, 0.0, 0
         for _ in range(self.cfg.max_grasp_steps if max_steps is None else max_steps):
+            steps += 1
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
             q_meas = u.agent.robot.get_qpos()[:, arm_idx].to(DT)
             grasping = u.agent.is_grasping(u.object).cpu()
+            if lost_stage is None and bool(ex.held_after_close[0]) and not bool(grasping[0]) \
+                    and int(ex.stage[0]) >= int(Stage.LIFT):
+                lost_stage = Stage(int(ex.stage[0])).name.lower()  # first step without both pads after the close
             arm, fingers = ex.step(q_meas, base, grasping)
             self._send(u, arm[0], float(fingers[0]))
             info = u.evaluate()
             success |= bool(info["success"][0])
+            max_gain = max(max_gain, float(info["object_height_gain_m"][0]))
             if int(ex.stage[0]) in (int(Stage.DONE), int(Stage.FAILED)):
                 break
         info = u.evaluate()
         outcome = ex.outcome(torch.tensor([success]), info["is_grasped"].cpu(), info["fallen"].cpu())
         return dict(record, outcome="success" if success else GraspFailure(int(outcome[0])).label,
                     final_stage=Stage(int(ex.stage[0])).name.lower(), held_after_close=bool(ex.held_after_close[0]),
+                    lost_grasp_in=lost_stage, held_at_end=bool(info["is_grasped"][0]), grasp_steps=steps,
+                    lift_commanded_m=float(ex.progress[0]),
+                    max_lift_m=max_gain, tcp_to_object_m=float(info["tcp_to_object_m"][0]),
                     lift_m=float(info["object_height_gain_m"][0]), seconds=time.perf_counter() - t0)
 
 

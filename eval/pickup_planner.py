@@ -220,7 +220,7 @@ class PlannerTrialRunner(OracleTrialRunner):
         detected_steps, lost, steps_run = 0, 0, 0
         while steps_run < c.high_level_steps:
             steps_run += 1
-            grasps_world, centre_world = self._grasps_world()
+            grasps_world, centre_world, box_centre = self._grasps_world()
             lost = 0 if self._tracked else lost + 1  # a tracked mask without depth on it is not lost
             if lost >= c.lost_after_frames:
                 break
@@ -234,8 +234,7 @@ class PlannerTrialRunner(OracleTrialRunner):
                 target = grasps_world[best]
                 record["reachability"] = float(reach[best])
                 if bool(switch.update(body[best:best + 1])[0]):
-                    ok = reach >= self.switch_config.reachability_threshold
-                    candidates = grasps_world[torch.cat([torch.nonzero(ok)[:, 0], torch.nonzero(~ok)[:, 0]])]
+                    candidates, _, _ = self._rank(grasps_world, base, box_centre)  # as the oracle run ranks them
                     break
             elif detected_steps == 0 and target_centre is not None:
                 target = top_down_target(target_centre, base[0])  # until the first grasp is detected
@@ -260,7 +259,7 @@ class PlannerTrialRunner(OracleTrialRunner):
                     self.perception.config = self._detect_on if near and j == 7 else self._detect_off
                     self._perceive(u, obs, base)
                     if self._fresh and j < 7:
-                        _, centre_now = self._grasps_world()
+                        _, centre_now, _ = self._grasps_world()
                         target_centre = centre_now if centre_now is not None else target_centre
             env_steps += 8
         record.update(high_level_steps=steps_run, detected_steps=detected_steps, reacquisitions=self.reacquisitions,

@@ -91,12 +91,13 @@ def test_first_feasible_candidate_is_chosen(planner):
     assert plan.candidate_failure[0].tolist() == [GraspFailure.IK_FAILURE, GraspFailure.NONE]
 
 
-def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600):
+def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600, lift_path=False):
     """Kinematic loop: the arm follows its targets exactly; returns the executor and the stage log."""
     ex = GraspExecutor(planner, 1)
     plan = planner.plan(_ready(), grasp_world[:, None], base_fn(0), with_floor(None, 1))
     assert plan.failure.tolist() == [GraspFailure.NONE]
-    ex.start(torch.ones(1, dtype=torch.bool), grasp_world, _ready(), plan.q_pre, with_floor(None, 1))
+    ex.start(torch.ones(1, dtype=torch.bool), grasp_world, _ready(), plan.q_pre, with_floor(None, 1),
+             plan if lift_path else None)
     q, stages, tcp_at_close = _ready(), [], None
     for k in range(steps):
         base = base_fn(k)
@@ -118,6 +119,75 @@ def test_executor_runs_all_stages_and_lifts(planner):
     assert tcp[2, 3] - g[0, 2, 3] == pytest.approx(planner.config.lift_m, abs=5e-3)
     assert float(fingers[0]) == 0.0
     assert ex.outcome(torch.tensor([True]), torch.tensor([True]), torch.tensor([False])).tolist() == [0]
+
+
+def test_plan_returns_the_checked_lift_path(planner):
+    g = _grasp([0.6, 0.0, 0.30])[None, None]
+    plan = planner.plan(_ready(), g, _base(), with_floor(None, 1))
+    assert plan.q_lift.shape == (1, planner.config.lift_waypoints, 6)
+    assert float(plan.lift_ok_m[0]) >= planner.config.min_lift_m
+    # the last lift waypoint puts the TCP lift_m above the grasp (upright or tilted)
+    tcp = _base()[0] @ planner.chain.fk(plan.q_lift[:, -1])[0]
+    assert float(tcp[2, 3] - g[0, 0, 2, 3]) == pytest.approx(float(plan.lift_heights_m[-1]), abs=6e-3)
+
+
+def test_executor_follows_the_planned_lift_path(planner):
+    """With the plan given, the lift interpolates the checked joint path and still reaches lift_m."""
+    g = _grasp([0.6, 0.0, 0.30])[None]
+    ex, stages, _, q, _ = _run_executor(planner, g, lambda k: _base(), lambda ex: torch.tensor([True]),
+                                        lift_path=True)
+    order = [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]]
+    assert order == [Stage.APPROACH, Stage.DESCEND, Stage.CLOSE, Stage.LIFT, Stage.HOLD, Stage.DONE]
+    assert bool(ex.has_lift_path[0])
+    tcp = _base()[0] @ planner.chain.fk(q)[0]
+    assert float(tcp[2, 3] - g[0, 2, 3]) == pytest.approx(planner.config.lift_m, abs=6e-3)
+    # interpolation between waypoints: halfway between the grasp joints and the first waypoint
+    ex.progress[:] = 0.5 * float(ex.lift_h[1])
+    mid = ex._on_lift_path(torch.tensor([True]))
+    assert torch.allclose(mid, 0.5 * (ex.lift_q[:, 0] + ex.lift_q[:, 1]))
+
+
+def test_rank_candidates_prefers_near_centre_then_reachable():
+    from quadwbg_ms.eval.pickup_oracle import rank_candidates
+
+    xs = [0.0, 0.2, 0.01, 0.02]  # candidates 1 is far from the centre
+    g = torch.stack([_grasp([x, 0.0, 0.3]) for x in xs])
+    reach = torch.tensor([0.2, 0.9, 0.9, 0.7], dtype=DT)
+    poses, ok, r = rank_candidates(g, reach, torch.tensor([0.0, 0.0, 0.3], dtype=DT), 0.65, 0.06)
+    assert [round(float(p[0, 3]), 2) for p in poses] == [0.01, 0.02, 0.0, 0.2]
+    assert ok.tolist() == [True, True, False, True]
+    assert r.tolist() == [0.9, 0.7, 0.2, 0.9]
+    # far ones: closest to the centre first
+    g2 = torch.stack([_grasp([x, 0.0, 0.3]) for x in (0.3, 0.1, 0.2)])
+    poses, _, _ = rank_candidates(g2, torch.full((3,), 0.9, dtype=DT), torch.tensor([0.0, 0.0, 0.3], dtype=DT),
+                                  0.65, 0.06)
+    assert [round(float(p[0, 3]), 2) for p in poses] == [0.1, 0.2, 0.3]
+    # no centre estimate: reachable first, detector order otherwise
+    poses, _, _ = rank_candidates(g, reach, None, 0.65, 0.06)
+    assert [round(float(p[0, 3]), 2) for p in poses] == [0.2, 0.01, 0.02, 0.0]
+
+
+def test_standable_postures_follow_the_leg_workspace():
+    """The oracle base skips GORM candidates the legs cannot stand in (low body, steep pitch)."""
+    from quadwbg_ms.eval.pickup_oracle import _standable
+
+    h = torch.tensor([0.327, 0.327, 0.45, 0.45, 0.25, 0.70], dtype=DT)
+    p = torch.tensor([0.378, 0.15, 0.35, -0.35, 0.0, 0.0], dtype=DT)
+    assert _standable(h, p).tolist() == [False, True, True, True, False, False]
+
+
+def test_oracle_targets_side_grasp_faces_away_from_the_robot():
+    from quadwbg_ms.eval.pickup_oracle import _oracle_targets
+
+    centre = torch.tensor([2.0, 1.0, 0.87], dtype=DT)
+    targets = dict(_oracle_targets(centre, torch.tensor([0.0, 1.0, 0.5]), 0.12))
+    assert list(targets) == ["top_centre", "side_centre", "top"]
+    side = targets["side_centre"]
+    assert torch.allclose(side[:3, 0], torch.tensor([1.0, 0.0, 0.0], dtype=DT))  # approach: robot -> object
+    assert torch.allclose(side[:3, :3] @ side[:3, :3].T, torch.eye(3, dtype=DT))
+    assert float(torch.linalg.det(side[:3, :3])) == pytest.approx(1.0)
+    assert float(targets["top"][2, 3]) == pytest.approx(0.87 + 0.09)
+    assert torch.allclose(targets["top_centre"][:3, 0], torch.tensor([0.0, 0.0, -1.0], dtype=DT))
 
 
 def test_executor_retargets_to_body_motion(planner):

@@ -10,8 +10,11 @@ to the body's small motions while it stands. Stages per env:
               ``descend_speed_m_s`` (IK each step);
 ``CLOSE``     gripper closed for ``close_steps``, holding the grasp pose; then ``held_after_close``
               is recorded (both pads in contact);
-``LIFT``      the target rises world-up at ``lift_speed_m_s`` up to ``lift_m``, as far as IK solves
-              (upright while IK solves it, else position first: the hand tilts, the planner's ``lift_ik``);
+``LIFT``      the target rises world-up at ``lift_speed_m_s`` up to ``lift_m``: along the joint path of
+              the lift line the planner checked when ``start`` got one (interpolated in height, from the
+              grasp joints; capped at the height the planner solved), else by IK each step as far as it
+              solves (upright while IK solves it, else position first: the hand tilts, the planner's
+              ``lift_ik``);
 ``HOLD``      stays at the lifted pose (``done`` after ``hold_steps``).
 
 Every commanded configuration is checked against the body and the supports; a hit stops the
@@ -105,6 +108,13 @@ class GraspExecutor:
         self.steps_in_stage = torch.zeros(n, dtype=torch.long)
         self.held_after_close = torch.zeros(n, dtype=torch.bool)
         self.supports: SupportBoxes | None = None
+        self.has_lift_path = torch.zeros(n, dtype=torch.bool)
+        self.lift_q: torch.Tensor | None = None
+        """Joint path of the lift per env: the grasp joints, then the planned waypoints. Shape: (N, W+1, 6)."""
+        self.lift_h: torch.Tensor | None = None
+        """Heights of ``lift_q`` (m). Shape: (W+1,)."""
+        self.lift_max = torch.full((n,), planner.config.lift_m, dtype=dt)
+        """Height the lift goes to per env (m)."""
 
     @property
     def active(self) -> torch.Tensor:
@@ -112,7 +122,7 @@ class GraspExecutor:
         return (self.stage >= int(Stage.APPROACH)) & (self.stage <= int(Stage.HOLD))
 
     def start(self, mask: torch.Tensor, grasp_world: torch.Tensor, q_now: torch.Tensor, q_pre: torch.Tensor,
-              supports: SupportBoxes) -> None:
+              supports: SupportBoxes, plan=None) -> None:
         """Begin executing planned grasps for the envs in ``mask``.
 
         Args:
@@ -121,6 +131,8 @@ class GraspExecutor:
             q_now: current arm joint targets. Shape: (N, 6).
             q_pre: planned pre-grasp joints (warm start). Shape: (N, 6).
             supports: supports and floor per env (all N envs).
+            plan: the :class:`~quadwbg_ms.control.manipulation.planning.GraspPlan` (all N envs) whose
+                checked lift line the lift follows; None: IK each step.
         """
         dt = self.q_cmd.dtype
         self.grasp_world[mask] = grasp_world[mask].to(dt)
@@ -130,6 +142,15 @@ class GraspExecutor:
         self.failure[mask] = int(GraspFailure.NONE)
         self.held_after_close[mask] = False
         self.supports = supports
+        self.has_lift_path[mask] = plan is not None and plan.q_lift is not None
+        self.lift_max[mask] = self.planner.config.lift_m
+        if plan is not None and plan.q_lift is not None:
+            n, w = plan.q_lift.shape[:2]
+            if self.lift_q is None:
+                self.lift_q = torch.zeros(n, w + 1, 6, dtype=dt)
+            self.lift_q[mask, 1:] = plan.q_lift[mask].to(dt)
+            self.lift_h = torch.cat([torch.zeros(1, dtype=dt), plan.lift_heights_m.to(dt)])
+            self.lift_max[mask] = plan.lift_ok_m[mask].to(dt).clamp(max=self.planner.config.lift_m)
 
     def fail(self, mask: torch.Tensor, reason: GraspFailure) -> None:
         """Mark envs as failed with a reason (e.g. from planning)."""
@@ -180,7 +201,11 @@ class GraspExecutor:
             solved = torch.zeros_like(act)
             goal = self.q_goal.clone()
             lifting = st >= int(Stage.LIFT)
-            for mask, fallback in ((act & ~lifting, None), (act & lifting, self.planner.config.lift_ik)):
+            on_path = act & lifting & self.has_lift_path
+            if bool(on_path.any()):
+                goal[on_path] = self._on_lift_path(on_path)
+                solved[on_path] = True
+            for mask, fallback in ((act & ~lifting, None), (act & lifting & ~on_path, self.planner.config.lift_ik)):
                 if bool(mask.any()):
                     res = solve_with_fallback(self.planner.chain, target[mask], self.q_goal[mask], c.ik, fallback)
                     solved[mask] = res.success
@@ -204,6 +229,15 @@ class GraspExecutor:
         fingers[self.stage == int(Stage.IDLE)] = c.open_m
         return self.q_cmd.clone(), fingers
 
+    def _on_lift_path(self, mask: torch.Tensor) -> torch.Tensor:
+        """Joints on the lift path at each env's lift progress (linear in height). Shape: (M, 6)."""
+        h, q = self.lift_h, self.lift_q[mask]
+        x = self.progress[mask].clamp(min=0.0, max=float(h[-1]))
+        i = (torch.searchsorted(h, x, right=True) - 1).clamp(0, len(h) - 2)
+        t = ((x - h[i]) / (h[i + 1] - h[i])).clamp(0.0, 1.0)[:, None]
+        rows = torch.arange(q.shape[0])
+        return q[rows, i] + t * (q[rows, i + 1] - q[rows, i])
+
     def _advance(self, q_measured: torch.Tensor, grasping: torch.Tensor, solved: torch.Tensor) -> None:
         c, pc = self.config, self.planner.config
         st, n = self.stage.clone(), self.steps_in_stage
@@ -219,9 +253,12 @@ class GraspExecutor:
         closed = close & (n >= c.close_steps)
         self.held_after_close[closed] = grasping[closed]
         self._enter(closed, Stage.LIFT)
+        if self.lift_q is not None:
+            self.lift_q[closed, 0] = self.q_goal[closed]  # the path starts at the grasp joints
         lift = (st == int(Stage.LIFT)) & solved
-        self.progress[lift] = (self.progress[lift] + c.lift_speed_m_s * c.control_dt_s).clamp(max=pc.lift_m)
-        top = (st == int(Stage.LIFT)) & ((self.progress >= pc.lift_m) | (n >= int(pc.lift_m / (
+        self.progress[lift] = torch.minimum(self.progress[lift] + c.lift_speed_m_s * c.control_dt_s,
+                                            self.lift_max[lift])
+        top = (st == int(Stage.LIFT)) & ((self.progress >= self.lift_max - 1e-9) | (n >= int(pc.lift_m / (
             c.lift_speed_m_s * c.control_dt_s)) * 2))
         height = self.progress.clone()
         self._enter(top, Stage.HOLD)

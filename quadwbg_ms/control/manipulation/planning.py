@@ -112,6 +112,12 @@ class GraspPlan:
     """Arm joints of the grasp of the chosen candidate. Shape: (N, 6)."""
     candidate_failure: torch.Tensor
     """Reason per candidate (NONE = feasible). Shape: (N, K) long."""
+    q_lift: torch.Tensor | None = None
+    """Arm joints along the checked lift line of the chosen candidate (heights ``lift_heights_m``). Shape: (N, W, 6)."""
+    lift_ok_m: torch.Tensor | None = None
+    """Highest lift height solved continuously from the grasp on that line (m). Shape: (N,)."""
+    lift_heights_m: torch.Tensor | None = None
+    """Heights of the lift waypoints above the grasp (m). Shape: (W,)."""
 
 
 def solve_with_fallback(chain: ArmChain, target: torch.Tensor, q_init: torch.Tensor, ik: IKConfig,
@@ -240,10 +246,14 @@ class GraspPlanner:
         line_ok = torch.zeros(e, k, s, dtype=torch.bool)
         line_free = torch.zeros(e, k, s, dtype=torch.bool)
         q_grasp_all = q_pre.clone()
+        w_l = c.lift_waypoints
+        q_lift_all = q_pre[:, :, :, None].expand(e, k, s, w_l, 6).clone()
+        lift_ok_all = torch.zeros(e, k, s, w_l, dtype=torch.bool)
         ei, ki, si = (ik_ok & ~collide & valid[:, :, None]).nonzero(as_tuple=True)
         if ei.numel():
             q_line, ok_a = self._follow_line(line[ei, ki], q_pre[ei, ki, si])
-            _, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1], c.lift_ik)  # upright, else tilted
+            q_l, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1], c.lift_ik)  # upright, else tilted
+            q_lift_all[ei, ki, si], lift_ok_all[ei, ki, si] = q_l, ok_l
             need = int(torch.searchsorted(lift_h, torch.tensor(c.min_lift_m, dtype=dt)).clamp(max=len(lift_h) - 1))
             ok_a, ok_l = ok_a[:, -1], ok_l[:, need]
             hit = self.in_collision(q_line, base_world[ei], _rows(supports, ei)).any(-1)
@@ -275,7 +285,11 @@ class GraspPlanner:
         rows = torch.arange(e)
         pick = index.clamp_min(0)
         q_grasp = q_grasp_all[rows, pick, seed[rows, pick]]
-        return GraspPlan(index, failure, q_pre[rows, pick, seed[rows, pick]], q_grasp, reason)
+        ok_chosen = lift_ok_all[rows, pick, seed[rows, pick]]  # (E, W), prefix-closed
+        n_ok = ok_chosen.sum(-1)
+        lift_ok_m = torch.where(n_ok > 0, lift_h[(n_ok - 1).clamp_min(0)], torch.zeros((), dtype=dt))
+        return GraspPlan(index, failure, q_pre[rows, pick, seed[rows, pick]], q_grasp, reason,
+                         q_lift_all[rows, pick, seed[rows, pick]], lift_ok_m, lift_h)
 
     def body_frame_waypoints(self, grasp_world: torch.Tensor, base_world: torch.Tensor) -> dict[str, torch.Tensor]:
         """Pre-grasp, grasp and lifted poses of grasps in the body frame. Shape: (E, 4, 4) each."""
