@@ -32,6 +32,11 @@ PAPER_PERCENT = {
 """Paper Table IV (Floor 0 / Box 0.3 / Table 0.75 / Shelf 1.0 m); ``vbc`` is "w/o GORM"."""
 PAPER_HEIGHTS_M = (0.0, 0.3, 0.75, 1.0)
 HIGH_LEVEL_STEPS = 150
+REACH_THRESHOLD = 0.65
+"""The manipulation module's phase switch (``PhaseSwitch``): above it the grasp phase starts.
+The tables also give the share of trials ending at or above it (not a paper figure)."""
+TRACE_STEPS = (25, 50, 75, 100, 125)
+"""Twin: the mean reachability is also recorded after steps 25, 50, 75, 100, 125 (horizon check)."""
 
 
 def _policy_fn(name: str, checkpoints: Path):
@@ -44,18 +49,44 @@ def _policy_fn(name: str, checkpoints: Path):
 
 def twin_reachability(policy, height_m: float, trials: int, seed: int, rm) -> dict:
     """Final reachability of ``trials`` twin episodes at one support height (the policy maps (N, 38) -> (N, 5))."""
+    # the GORM candidates only give the share of targets with a feasible base pose here (random: cheaper)
     cfg = PlannerEnvConfig(num_envs=trials, pool_size=trials, heights_m=(height_m,), require_candidates=False,
-                           sequential_pool=True, resample_heading=False, seed=seed)
+                           sequential_pool=True, resample_heading=False, seed=seed, gorm_selection="random")
     env = PlannerTwinEnv(cfg, rm)
     feasible = float((env.gorm.num_valid > 0).float().mean())
     obs = env.observation()
+    by_step = {}
     with torch.inference_mode():
-        for _ in range(HIGH_LEVEL_STEPS):
+        for step in range(1, HIGH_LEVEL_STEPS + 1):
             obs, _, done, extras = env.step(policy(obs))
+            if step in TRACE_STEPS:  # before the auto-reset at step 150
+                by_step[str(step)] = float(env.reachability().mean())
     assert bool(done.all())
     reach = extras["final_reachability"]
+    by_step[str(HIGH_LEVEL_STEPS)] = float(reach.mean())
     return dict(mean=float(reach.mean()), std=float(reach.std()), trials=trials,
-                share_with_gorm_candidates=feasible)
+                share_above_threshold=float((reach >= REACH_THRESHOLD).float().mean()),
+                share_with_gorm_candidates=feasible, mean_by_step=by_step)
+
+
+def reachability_upper_bound(height_m: float, targets: int = 64, proposals: int = 8192, seed: int = 0,
+                             rm=None) -> dict:
+    """Mean over ``targets`` twin targets of the best RM reachability among ``proposals`` GORM proposals.
+
+    The proposals pass GORM's feasibility filters (height range, ground clearance, support collision);
+    a target without a feasible proposal of reachability >= 0.3 counts 0. A planner that always
+    stopped at the best such base pose would score about this (an upper bound up to sampling).
+    """
+    from quadwbg_ms.reach import GORM, GORMConfig
+    from quadwbg_ms.rl.grasp_targets import sample_scenes
+
+    rm = rm if rm is not None else load_or_build(RMConfig(), progress=False)
+    gen = torch.Generator().manual_seed(seed)
+    scenes = sample_scenes(targets, gen, (height_m,))
+    cfg = GORMConfig(num_candidates=proposals, num_proposals=proposals, reachability_threshold=0.3, chunk_envs=4)
+    g = GORM.build(scenes.target_pose, rm, scenes.supports(), cfg, gen)
+    best = torch.where(g.num_valid > 0, g.reachability.max(1).values, torch.zeros(()))
+    return dict(mean=float(best.mean()), q10=float(best.quantile(0.1)), targets=targets, proposals=proposals, seed=seed)
 
 
 def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) -> dict:
@@ -75,6 +106,7 @@ def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) 
         env.close()
     t = torch.tensor(values)
     return dict(mean=float(t.mean()), std=float(t.std()) if trials > 1 else 0.0, trials=trials,
+                share_above_threshold=float((t >= REACH_THRESHOLD).float().mean()),
                 seeds=[seed + k for k in range(trials)], values=values,
                 wall_s_per_episode=round((time.perf_counter() - t0) / max(trials, 1), 1))
 
@@ -127,17 +159,25 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
     for name, vals in PAPER_PERCENT.items():
         paper = dict(zip(PAPER_HEIGHTS_M, vals))
         print(_row(f"paper: {name}", [paper.get(h) for h in heights]))
+    print(f"\nShare of trials (%) ending with reachability >= {REACH_THRESHOLD} (the phase switch's threshold)")
+    for where, rows in results.items():
+        for name, per_h in rows.items():
+            print(_row(f"{where}: {name}", [100 * per_h[str(h)]["share_above_threshold"] for h in heights]))
     payload = dict(
         figures_percent={where: {name: {str(h): round(100 * v[str(h)]["mean"], 2) for h in heights}
                                  for name, v in rows.items()} for where, rows in results.items()},
+        share_above_threshold_percent={where: {name: {str(h): round(100 * v[str(h)]["share_above_threshold"], 2)
+                                                      for h in heights} for name, v in rows.items()}
+                                       for where, rows in results.items()},
         details=results, paper_percent={k: dict(zip(map(str, PAPER_HEIGHTS_M), v)) for k, v in PAPER_PERCENT.items()},
         settings=dict(trials_twin=trials, trials_maniskill=maniskill_trials, heights_m=list(heights),
                       policies=list(policies), seed=seed, high_level_steps=HIGH_LEVEL_STEPS,
                       control_steps_per_high_level=8, object_category="Cup", rm="RMConfig() default",
+                      reach_threshold=REACH_THRESHOLD,
                       checkpoints=str(checkpoints), masked_depth="not reproduced"),
         quadwbg_ms_version=quadwbg_ms.__version__)
     (out_dir / "reach.json").write_text(json.dumps(payload, indent=1))
     return payload
 
 
-__all__ = ["PAPER_PERCENT", "maniskill_reachability", "run", "twin_reachability"]
+__all__ = ["PAPER_PERCENT", "maniskill_reachability", "reachability_upper_bound", "run", "twin_reachability"]

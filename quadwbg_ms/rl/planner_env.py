@@ -9,7 +9,11 @@ Targets come from a pool of episodes sampled like ``QuadWBG-PickUp-v1`` resets
 (``grasp_targets.sample_scenes``) whose GORM candidates are built once (~10 ms per target);
 each reset draws a pool entry and a fresh start heading. With ``require_candidates`` the pool
 keeps only targets that have at least one feasible GORM base pose (training); evaluation
-keeps every target. There are no contacts in the twin: the trunk can pass through supports
+keeps every target. ``gorm_selection="top_reachability"`` (default) keeps, of each target's
+feasible proposals, the ``gorm.num_candidates`` with the highest RM reachability (instead of a
+random subset): the reward then pulls the body towards the best base poses, not the nearest of
+any above the threshold (random candidates averaged 0.64-0.73 reachability by height, the best
+feasible proposal 0.78-0.90). There are no contacts in the twin: the trunk can pass through supports
 (GORM's candidates avoid them, the path to them is not checked).
 """
 
@@ -17,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import torch
@@ -67,6 +71,14 @@ class PlannerEnvConfig:
     rsl-rl's empirical normaliser divides their deviations by its eps (0.01) and a policy trained on
     the twin breaks on any other joint reading (measured: the first checkpoints, trained without it,
     stopped 1.4 m short in the ManiSkill task when the arm started folded)."""
+    gorm_selection: Literal["random", "top_reachability"] = "top_reachability"
+    """Which feasible proposals become the GORM candidates: a random subset (GORM.build's choice)
+    or those with the highest RM reachability of the target (see the module docstring)."""
+    gorm_build_candidates: int = 1024
+    """With ``top_reachability``: feasible proposals kept per target by GORM.build before the
+    top ``gorm.num_candidates`` are chosen."""
+    gorm_build_proposals: int = 8192
+    """With ``top_reachability``: proposals drawn per target (``GORMConfig.num_proposals``)."""
     twin: TwinConfig = field(default_factory=TwinConfig)
     annotation: GraspAnnotationConfig = field(default_factory=GraspAnnotationConfig)
     gorm: GORMConfig = field(default_factory=GORMConfig)
@@ -78,6 +90,30 @@ def _index_supports(s: SupportBoxes, idx: torch.Tensor) -> SupportBoxes:
     return SupportBoxes(s.pose[idx], s.half_extents_m[idx], s.valid[idx])
 
 
+def build_gorm(config: PlannerEnvConfig, target_pose: torch.Tensor, rm: ReachabilityMap, supports: SupportBoxes,
+               generator: torch.Generator, chunk: int = 256) -> GORM:
+    """GORM candidates of targets (E, 4, 4) with ``config.gorm_selection`` (module docstring)."""
+    if config.gorm_selection == "random":
+        return GORM.build(target_pose, rm, supports, config.gorm, generator)
+    k = config.gorm.num_candidates
+    wide = replace(config.gorm, num_candidates=max(k, config.gorm_build_candidates),
+                   num_proposals=config.gorm_build_proposals)
+    parts = []
+    for start in range(0, target_pose.shape[0], chunk):
+        idx = torch.arange(start, min(start + chunk, target_pose.shape[0]))
+        g = GORM.build(target_pose[idx], rm, _index_supports(supports, idx), wide, generator)
+        n = g.num_valid.clamp(min=1)
+        # the valid candidates fill slots 0..n-1 (GORM.build repeats them); rank only those
+        slot = torch.arange(wide.num_candidates)[None]
+        score = torch.where(slot < n[:, None], g.reachability, torch.full_like(g.reachability, -1.0))
+        order = torch.argsort(score, dim=1, descending=True)[:, :k]
+        take = torch.gather(order, 1, torch.arange(k)[None].expand(len(idx), k) % n.clamp(max=k)[:, None])
+        rows = torch.arange(len(idx))[:, None]
+        parts.append((g.target_pose, g.position_m[rows, take], g.quaternion[rows, take], g.reachability[rows, take],
+                      g.num_valid.clamp(max=k)))
+    return GORM(*(torch.cat(p) for p in zip(*parts)), config.gorm)
+
+
 def build_pool(config: PlannerEnvConfig, rm: ReachabilityMap, generator: torch.Generator
                ) -> tuple[PlannerScene, GORM]:
     """Scenes and their GORM candidates (filtered to feasible targets when ``require_candidates``)."""
@@ -85,7 +121,7 @@ def build_pool(config: PlannerEnvConfig, rm: ReachabilityMap, generator: torch.G
     while have < config.pool_size:
         n = config.pool_size - have if not config.require_candidates else max(64, int(1.4 * (config.pool_size - have)))
         sc = sample_scenes(n, generator, config.heights_m, annotation=config.annotation)
-        g = GORM.build(sc.target_pose, rm, sc.supports(), config.gorm, generator)
+        g = build_gorm(config, sc.target_pose, rm, sc.supports(), generator)
         keep = torch.arange(n) if not config.require_candidates else torch.nonzero(g.num_valid > 0).squeeze(1)
         keep = keep[: config.pool_size - have]
         scenes.append(PlannerScene(*(getattr(sc, f)[keep] for f in PlannerScene.__dataclass_fields__)))
@@ -223,4 +259,4 @@ class PlannerTwinEnv:
             action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero)
 
 
-__all__ = ["OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_pool"]
+__all__ = ["OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_gorm", "build_pool"]

@@ -23,7 +23,7 @@ from typing import Literal
 import torch
 import yaml
 
-from quadwbg_ms.reach import ReachabilityMap, RMConfig, load_or_build
+from quadwbg_ms.reach import GORMConfig, ReachabilityMap, RMConfig, load_or_build
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
 from quadwbg_ms.rl.run_files import load_policy, plain
 from quadwbg_ms.rl.vec_env import PlannerVecEnv
@@ -71,6 +71,13 @@ class TrainPlannerConfig:
     """Targets in the scene pool (GORM built once for each, ~10 ms per target)."""
     num_threads: int = 1
     """torch CPU threads (the machine is shared)."""
+    resume: Path | None = None
+    """An rsl-rl ``model.pt`` to continue from (its iteration count carries on; the curve of the
+    ``figures.json`` beside it is kept in front of the new one)."""
+    gorm_selection: Literal["random", "top_reachability"] = "top_reachability"
+    """GORM candidates: a random feasible subset or the most reachable ones (``PlannerEnvConfig``)."""
+    gorm_candidates: int = 16
+    """GORM candidates kept per target (``GORMConfig.num_candidates``)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
 
@@ -126,33 +133,55 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rm = rm if rm is not None else load_or_build(RMConfig(), progress=False)
-    env_cfg = PlannerEnvConfig(num_envs=cfg.num_envs, reward=cfg.reward, pool_size=cfg.pool_size, seed=cfg.seed)
+    env_cfg = PlannerEnvConfig(num_envs=cfg.num_envs, reward=cfg.reward, pool_size=cfg.pool_size, seed=cfg.seed,
+                               gorm_selection=cfg.gorm_selection,
+                               gorm=GORMConfig(num_candidates=cfg.gorm_candidates))
     env = _StatsVecEnv(PlannerTwinEnv(env_cfg, rm))
     setup_s = time.perf_counter() - t0
     train_cfg = rsl_rl_config(cfg)
     runner = OnPolicyRunner(env, json.loads(json.dumps(train_cfg)), log_dir=None, device="cpu")
-    curve = []
+    curve, start, previous = [], 0, None
+    if cfg.resume is not None:
+        runner.load(str(cfg.resume))
+        start = int(runner.current_learning_iteration) + 1  # model.pt holds its last iteration
+        prev_fig = Path(cfg.resume).parent / "figures.json"
+        if prev_fig.is_file():
+            previous = json.loads(prev_fig.read_text())
+            start = int(previous["iterations"])  # checkpoints written before resume existed hold iter 0
+            curve = [dict(c, stage=c.get("stage", 0)) for c in previous["curve"] if c["iteration"] < start]
+        logger.info("resumed from %s at iteration %d", cfg.resume, start)
+    stage = (previous.get("stages", 1) if previous else 0)
     t1 = time.perf_counter()
-    for it in range(cfg.iterations):
+    for it in range(start, start + cfg.iterations):
         env.clear()
         runner.current_learning_iteration = it  # learn(1) per call would otherwise restart at 0 (model.pt's iter)
-        runner.learn(1, init_at_random_ep_len=(it == 0))
+        runner.learn(1, init_at_random_ep_len=(it == start))
         n_done = sum(n for _, n in env.reach)
         reach = sum(r * n for r, n in env.reach) / n_done if n_done else float("nan")
         curve.append(dict(iteration=it, mean_step_reward=env.reward_sum / max(env.steps, 1),
-                          final_reachability=reach, episodes=n_done))
-        if it % 10 == 0 or it == cfg.iterations - 1:
+                          final_reachability=reach, episodes=n_done, stage=stage))
+        if it % 10 == 0 or it == start + cfg.iterations - 1:
             logger.info("it %d  reward %.4f  final reachability %.3f (%d episodes)  %.0f s", it,
                         curve[-1]["mean_step_reward"], reach, n_done, time.perf_counter() - t1)
     train_s = time.perf_counter() - t1
+    runner.current_learning_iteration = start + cfg.iterations - 1
     runner.save(str(out / "model.pt"))
     runner.export_policy_to_jit(str(out), "policy.pt")
     steps = cfg.iterations * cfg.ppo.num_steps_per_env * cfg.num_envs
+    total_it = start + cfg.iterations
     tail = [c for c in curve[-10:] if c["episodes"]]
     figures = dict(
-        format_version=FORMAT_VERSION, reward=cfg.reward, iterations=cfg.iterations, num_envs=cfg.num_envs,
+        format_version=FORMAT_VERSION, reward=cfg.reward, iterations=total_it, num_envs=cfg.num_envs,
         env_steps_high_level=steps, env_steps_control=steps * 8, train_wall_s=round(train_s, 1),
         setup_wall_s=round(setup_s, 1), torch_threads=cfg.num_threads, seed=cfg.seed,
+        stages=stage + 1, resumed_from=str(cfg.resume) if cfg.resume else None,
+        iterations_this_stage=cfg.iterations,
+        previous_stages=(previous.get("previous_stages", []) + [{k: previous.get(k) for k in (
+            "iterations", "num_envs", "env_steps_high_level", "train_wall_s", "seed", "gorm_selection",
+            "gorm_candidates")}] if previous else []),
+        env_steps_high_level_total=steps + sum(p.get("env_steps_high_level") or 0 for p in (
+            previous.get("previous_stages", []) + [previous] if previous else [])),
+        gorm_selection=cfg.gorm_selection, gorm_candidates=cfg.gorm_candidates,
         final_mean_step_reward=curve[-1]["mean_step_reward"],
         final_reachability_last10=(sum(c["final_reachability"] * c["episodes"] for c in tail)
                                    / max(sum(c["episodes"] for c in tail), 1)) if tail else None,
@@ -160,7 +189,11 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
     (out / "figures.json").write_text(json.dumps(figures, indent=1))
     (out / "config.yaml").write_text(yaml.safe_dump(dict(train=plain(asdict(cfg)), env=plain(asdict(env_cfg)),
                                                          rsl_rl=train_cfg), sort_keys=False))
-    (out / "command.txt").write_text((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
+    line = (command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n"
+    prev_cmd = Path(cfg.resume).parent / "command.txt" if cfg.resume is not None else None
+    if prev_cmd is not None and prev_cmd.is_file():  # one line per stage, oldest first
+        line = prev_cmd.read_text().rstrip("\n") + "\n" + line
+    (out / "command.txt").write_text(line)
     _plot(curve, out / "training_curve.png", cfg.reward)
     return figures
 
@@ -177,6 +210,10 @@ def _plot(curve: list[dict], path: Path, reward: str) -> None:
     ax[0].set(xlabel="PPO iteration", ylabel="mean reward per high-level step", title=f"reward: {reward}")
     ax[1].plot(it, [c["final_reachability"] for c in curve])
     ax[1].set(xlabel="PPO iteration", ylabel="RM reachability at episode end", ylim=(0, 1))
+    for a, b in zip(curve, curve[1:]):  # resumed stages (e.g. changed settings) start at a dashed line
+        if a.get("stage", 0) != b.get("stage", 0):
+            for axis in ax:
+                axis.axvline(b["iteration"], color="grey", ls="--", lw=0.8)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)

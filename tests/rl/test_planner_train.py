@@ -47,3 +47,40 @@ def test_few_ppo_iterations_raise_the_gorm_reward(rm, tmp_path):
     assert json.loads((tmp_path / "p" / "figures.json").read_text())["iterations"] == 12
     policy = load_policy(tmp_path / "p")
     assert policy(torch.zeros(3, 38)).shape == (3, 5)
+
+
+def test_top_reachability_candidates_are_the_best_feasible_ones(rm):
+    from dataclasses import replace
+
+    from quadwbg_ms.reach import GORM, GORMConfig
+    from quadwbg_ms.rl.grasp_targets import sample_scenes
+    from quadwbg_ms.rl.planner_env import build_gorm
+
+    scenes = sample_scenes(6, torch.Generator().manual_seed(3), (0.0, 0.75))
+    cfg = PlannerEnvConfig(gorm=GORMConfig(num_candidates=8), gorm_build_candidates=128, gorm_build_proposals=1024)
+    top = build_gorm(cfg, scenes.target_pose, rm, scenes.supports(), torch.Generator().manual_seed(0))
+    wide_cfg = replace(cfg.gorm, num_candidates=128, num_proposals=1024)  # as build_gorm widens it
+    wide = GORM.build(scenes.target_pose, rm, scenes.supports(), wide_cfg, torch.Generator().manual_seed(0))
+    assert top.position_m.shape == (6, 8, 3) and bool((top.num_valid == wide.num_valid.clamp(max=8)).all())
+    for e in range(6):
+        n = int(wide.num_valid[e])
+        if n == 0:
+            continue
+        best = wide.reachability[e, :n].sort(descending=True).values[: min(n, 8)]
+        got = top.reachability[e, : min(n, 8)]
+        assert torch.allclose(got, best), (got, best)
+        assert bool((top.reachability[e] >= cfg.gorm.reachability_threshold).all())
+
+
+def test_resume_continues_iterations_and_curve(rm, tmp_path):
+    kw = dict(reward="vbc", num_envs=64, pool_size=32, seed=0, gorm_selection="random",
+              ppo=PPOConfig(num_steps_per_env=8))
+    run_train(TrainPlannerConfig(iterations=2, out=tmp_path / "a", **kw), rm=rm, command="pytest")
+    fig = run_train(TrainPlannerConfig(iterations=3, out=tmp_path / "b", resume=tmp_path / "a" / "model.pt", **kw),
+                    rm=rm, command="pytest")
+    assert fig["iterations"] == 5 and fig["stages"] == 2 and fig["iterations_this_stage"] == 3
+    assert [c["iteration"] for c in fig["curve"]] == [0, 1, 2, 3, 4]
+    assert [c["stage"] for c in fig["curve"]] == [0, 0, 1, 1, 1]
+    assert fig["env_steps_high_level_total"] == 5 * 8 * 64
+    assert (tmp_path / "b" / "training_curve.png").is_file()
+    assert (tmp_path / "b" / "command.txt").read_text() == "pytest\npytest\n"

@@ -1,11 +1,14 @@
 train:
   reward: gorm
   num_envs: 1024
-  iterations: 200
+  iterations: 150
   seed: 0
-  out: assets/checkpoints/planner_gorm
+  out: /tmp/helper-planner/A
   pool_size: 2048
   num_threads: 1
+  resume: assets/checkpoints/planner_gorm/model.pt
+  gorm_selection: top_reachability
+  gorm_candidates: 16
   ppo:
     num_steps_per_env: 24
     learning_rate: 0.001
@@ -36,6 +39,9 @@ env:
   resample_heading: true
   seed: 0
   joint_obs_noise_std_rad: 0.02
+  gorm_selection: top_reachability
+  gorm_build_candidates: 1024
+  gorm_build_proposals: 8192
   twin:
     lag_tau_s: 0.28
     drive_lag_tau_s: 0.02
@@ -59,7 +65,7 @@ env:
     - 0.5235987755982988
     position_noise_m: 0.01
   gorm:
-    num_candidates: 64
+    num_candidates: 16
     num_proposals: 4096
     reachability_threshold: 0.65
     height_range_m:
