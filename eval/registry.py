@@ -110,6 +110,9 @@ class PickupEval:
     backend: str = "process"
     """How planner-run shards (one object instance and height each) run: serial, process or ray
     (``pip install -e ".[ray]"``; with ``RAY_ADDRESS`` set, on that cluster)."""
+    checkpoints_dir: Path | None = None
+    """Folder holding ``planner_<name>/`` (default: the shipped ``assets/checkpoints``), e.g. your
+    own ``quadwbg train planner --out`` folders side by side."""
 
 
 def _pickup(cfg: PickupEval) -> None:
@@ -124,7 +127,14 @@ def _pickup(cfg: PickupEval) -> None:
         raise ValueError(f"unknown --planner {cfg.planner!r}; valid: 'oracle', 'gorm', 'vbc'")
     planners = ("gorm", "vbc") if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
     run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
-        seed=cfg.seed, workers=cfg.workers, backend=cfg.backend)
+        seed=cfg.seed, workers=cfg.workers, backend=cfg.backend, checkpoints_dir=_checked_dir(cfg.checkpoints_dir))
+
+
+def _checked_dir(path: Path | None) -> Path | None:
+    """``--checkpoints-dir`` as given, or a clear error before any work when it is not a folder."""
+    if path is not None and not Path(path).is_dir():
+        raise FileNotFoundError(f"--checkpoints-dir {path} is not a folder")
+    return path
 
 
 @dataclass
@@ -143,6 +153,8 @@ class ReachEval:
     """Shipped planners (assets/checkpoints/planner_<name>)."""
     seed: int = 0
     """First seed."""
+    checkpoints_dir: Path | None = None
+    """Folder holding ``planner_<name>/`` (default: the shipped ``assets/checkpoints``)."""
 
 
 def _reach(cfg: ReachEval) -> None:
@@ -150,7 +162,8 @@ def _reach(cfg: ReachEval) -> None:
 
     if cfg.trials < 1 or cfg.maniskill_trials < 0:
         raise ValueError(f"--trials must be >= 1 and --maniskill-trials >= 0, got {cfg.trials}, {cfg.maniskill_trials}")
-    run(cfg.out, cfg.trials, tuple(cfg.heights), tuple(cfg.policies), cfg.seed, maniskill_trials=cfg.maniskill_trials)
+    run(cfg.out, cfg.trials, tuple(cfg.heights), tuple(cfg.policies), cfg.seed, maniskill_trials=cfg.maniskill_trials,
+        checkpoints_dir=_checked_dir(cfg.checkpoints_dir))
 
 
 EVALUATIONS = {

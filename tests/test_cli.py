@@ -60,3 +60,31 @@ def test_bad_input_leaves_no_output_folder(tmp_path):
     out = run_cli("eval", "pickup", "--planner", "gorm", "--trials-per-object", "0", "--out", str(out_dir))
     assert out.returncode == 2
     assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("args", [
+    ("eval", "reach", "--trials", "1", "--maniskill-trials", "0"),
+    ("eval", "pickup", "--planner", "gorm", "--trials-per-object", "1", "--categories", "Ball"),
+])
+def test_missing_checkpoints_dir_is_one_line_exit_2(tmp_path, args):
+    out_dir = tmp_path / "new" / "run"
+    out = run_cli(*args, "--checkpoints-dir", str(tmp_path / "nope"), "--out", str(out_dir))
+    assert out.returncode == 2
+    assert "--checkpoints-dir" in out.stderr and "is not a folder" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert not (tmp_path / "new").exists()
+
+
+def test_checkpoints_dir_is_used(tmp_path):
+    """The reach eval with the shipped checkpoints copied elsewhere: it loads them from there."""
+    import json
+    import shutil
+
+    from quadwbg_ms.paths import assets_dir
+
+    mine = tmp_path / "mine"
+    shutil.copytree(assets_dir() / "checkpoints" / "planner_gorm", mine / "planner_gorm")
+    out = run_cli("eval", "reach", "--trials", "2", "--maniskill-trials", "0", "--heights", "0.0", "--policies", "gorm",
+                  "--checkpoints-dir", str(mine), "--out", str(tmp_path / "out"))
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads((tmp_path / "out" / "reach.json").read_text())["settings"]["checkpoints"] == str(mine)
