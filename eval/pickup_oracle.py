@@ -317,19 +317,16 @@ class OracleTrialRunner:
         if out is None or len(out.object_points) == 0 or not self._fresh:
             return None, None, None
         frame_T, base = self._frame_T, self._frame_base
-        pts = out.object_points.mean(0)
-        target_world = base[0] @ torch.as_tensor(frame_T @ np.append(pts, 1.0), dtype=DT)
-        cloud = torch.as_tensor(out.object_points, dtype=DT) @ torch.as_tensor(frame_T[:3, :3].T, dtype=DT) + \
-            torch.as_tensor(frame_T[:3, 3], dtype=DT)
-        cloud = cloud @ base[0, :3, :3].T + base[0, :3, 3]
-        centre = cloud.mean(0)
+        world_from_cam = base[0] @ torch.as_tensor(frame_T, dtype=DT)
+        cloud = torch.as_tensor(out.object_points, dtype=DT) @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
+        target_world = cloud.mean(0)
+        centre = target_world.clone()
         centre[2] = 0.5 * (cloud[:, 2].min() + cloud[:, 2].max())
         g = out.grasps[: self.cfg.max_candidates]
         if len(g) == 0:
-            return None, target_world[:3], centre
-        poses = [grasps_to_tcp_poses(g[i:i + 1], frame_T, float(g.depths[i]) - spec.GRIPPER.fingertip_beyond_tcp_m)[0]
-                 for i in range(len(g))]
-        return base[0] @ torch.as_tensor(np.stack(poses), dtype=DT), target_world[:3], centre
+            return None, target_world, centre
+        poses = grasps_to_tcp_poses(g, frame_T, g.depths - spec.GRIPPER.fingertip_beyond_tcp_m)
+        return base[0] @ torch.as_tensor(poses, dtype=DT), target_world, centre
 
     def _rank(self, grasps_world: torch.Tensor, base: torch.Tensor, centre: torch.Tensor | None):
         """:func:`rank_candidates` with this runner's RM, threshold and ``near_centre_m``."""

@@ -31,13 +31,11 @@ import torch
 from tqdm import tqdm
 
 from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
+from quadwbg_ms.objects import CATEGORIES
 
 __all__ = ["TrackEvalConfig", "TrajectoryScript", "run", "run_trajectory", "script_command"]
 
 logger = logging.getLogger(__name__)
-
-CATEGORIES = ("Ball", "Long Box", "Square Box", "Bottle", "Cup", "Bowl", "Drill")
-
 
 @dataclass(frozen=True)
 class TrajectoryScript:
@@ -95,12 +93,6 @@ def script_command(t_s: float, distance_m: float, bearing_rad: float, nominal_he
     return torch.tensor([vx, vy, yaw, h, pitch], dtype=torch.float32)
 
 
-def _pose_from_raw(raw: torch.Tensor) -> torch.Tensor:
-    from mani_skill.utils.structs.pose import Pose
-
-    return Pose.create_from_pq(raw[:, :3], raw[:, 3:]).to_transformation_matrix().to(torch.float64)
-
-
 def _overlay(rgb: np.ndarray, mask: np.ndarray | None, truth: np.ndarray, caption: str) -> np.ndarray:
     """RGB (depth view) with the true mask's outline in red and the tracked one in green."""
     import cv2
@@ -130,9 +122,11 @@ def run_trajectory(env, tracker, perception, seed: int, cfg: TrackEvalConfig,
     arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
     centre = u.object_centre().cpu().to(torch.float64)
 
+    def body_pose() -> torch.Tensor:
+        return u.base_pose.to_transformation_matrix()[0].cpu().to(torch.float64)
+
     def centre_in_body() -> torch.Tensor:
-        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
-        return (torch.linalg.inv(base)[0] @ torch.cat([centre[0], torch.ones(1, dtype=torch.float64)]))[None, :3]
+        return (torch.linalg.inv(body_pose()) @ torch.cat([centre[0], torch.ones(1, dtype=torch.float64)]))[None, :3]
 
     q = tracker.converge(torch.as_tensor(spec.ARM_READY_QPOS, dtype=torch.float64)[None], centre_in_body(),
                          steps=400).qpos
@@ -147,13 +141,13 @@ def run_trajectory(env, tracker, perception, seed: int, cfg: TrackEvalConfig,
         if k > 0:
             for j in range(cfg.steps_per_frame):
                 t_s = ((k - 1) * cfg.steps_per_frame + j) * 0.02
-                rel = centre_in_body()[0]
-                command = script_command(t_s, float(rel[:2].norm()), math.atan2(float(rel[1]), float(rel[0])),
+                rel = centre_in_body()
+                command = script_command(t_s, float(rel[0, :2].norm()), math.atan2(float(rel[0, 1]), float(rel[0, 0])),
                                          spec.NOMINAL_BASE_HEIGHT_M, cfg.script)
-                q = tracker.step(q, centre_in_body()).qpos
+                q = tracker.step(q, rel).qpos
                 step_without_obs(u, torch.cat([command, q[0].float(), torch.tensor([fingers])]))
         obs = u.get_obs()
-        frame = frame_from_obs(obs, world_from_base=_pose_from_raw(u.base_pose.raw_pose.cpu())[0].numpy())
+        frame = frame_from_obs(obs, world_from_base=body_pose().numpy())
         truth = target_mask(obs, actor_id, "depth")
         if k == 0:
             perception.reset(frame, Annotation.from_mask(target_mask(obs, actor_id, "rgb")))
@@ -252,9 +246,10 @@ def run(cfg: TrackEvalConfig) -> dict:
         _run_group(category, height, group_seeds, cfg, on_record)
     bar.close()
     wanted = {(c, float(h), s) for c in cfg.categories for h in cfg.heights for s in seeds}
-    result = summarise([r for k, r in done.items() if k in wanted], cfg, seeds)
+    records = [r for k, r in done.items() if k in wanted]
+    result = summarise(records, cfg, seeds)
     (out / "track.json").write_text(json.dumps(result, indent=1))
-    plot(result, [r for k, r in done.items() if k in wanted], out / "track_iou.png")
+    plot(result, records, out / "track_iou.png")
     return result
 
 

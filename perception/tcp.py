@@ -17,21 +17,22 @@ __all__ = ["grasps_to_tcp_poses", "tcp_poses_to_grasps"]
 
 
 def grasps_to_tcp_poses(grasps: GraspGroup, T_target_from_grasp_frame: np.ndarray | None = None,
-                        approach_offset_m: float = 0.0) -> np.ndarray:
+                        approach_offset_m: float | np.ndarray = 0.0) -> np.ndarray:
     """TCP poses of grasps, optionally in another frame (e.g. the robot base).
 
     Args:
         grasps: Grasps in some frame (the camera frame as returned by the detector).
         T_target_from_grasp_frame: Transform into the wanted frame, e.g.
             ``Frame.T_base_from_cam``. Shape: (4, 4). Identity if omitted.
-        approach_offset_m: Shift of the TCP origin along the approach.
+        approach_offset_m: Shift of the TCP origin along the approach, one for all grasps or one
+            per grasp (Shape: (N,)).
 
     Returns:
         poses: ``T_target_from_tcp`` per grasp. Shape: (N, 4, 4).
     """
     g = grasps if T_target_from_grasp_frame is None else grasps.transform(T_target_from_grasp_frame)
     poses = g.poses()
-    poses[:, :3, 3] += approach_offset_m * poses[:, :3, 0]
+    poses[:, :3, 3] += np.reshape(np.asarray(approach_offset_m, float), (-1, 1)) * poses[:, :3, 0]
     return poses
 
 

@@ -170,17 +170,18 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
     steps = cfg.iterations * cfg.ppo.num_steps_per_env * cfg.num_envs
     total_it = start + cfg.iterations
     tail = [c for c in curve[-10:] if c["episodes"]]
+    # the earlier stages, oldest first: the resumed run's own record and the stages before it
+    earlier = previous.get("previous_stages", []) + [{k: previous.get(k) for k in (
+        "iterations", "num_envs", "env_steps_high_level", "train_wall_s", "seed", "gorm_selection",
+        "gorm_candidates")}] if previous else []
     figures = dict(
         format_version=FORMAT_VERSION, reward=cfg.reward, iterations=total_it, num_envs=cfg.num_envs,
         env_steps_high_level=steps, env_steps_control=steps * 8, train_wall_s=round(train_s, 1),
         setup_wall_s=round(setup_s, 1), torch_threads=cfg.num_threads, seed=cfg.seed,
         stages=stage + 1, resumed_from=str(cfg.resume) if cfg.resume else None,
         iterations_this_stage=cfg.iterations,
-        previous_stages=(previous.get("previous_stages", []) + [{k: previous.get(k) for k in (
-            "iterations", "num_envs", "env_steps_high_level", "train_wall_s", "seed", "gorm_selection",
-            "gorm_candidates")}] if previous else []),
-        env_steps_high_level_total=steps + sum(p.get("env_steps_high_level") or 0 for p in (
-            previous.get("previous_stages", []) + [previous] if previous else [])),
+        previous_stages=earlier,
+        env_steps_high_level_total=steps + sum(p.get("env_steps_high_level") or 0 for p in earlier),
         gorm_selection=cfg.gorm_selection, gorm_candidates=cfg.gorm_candidates,
         final_mean_step_reward=curve[-1]["mean_step_reward"],
         final_reachability_last10=(sum(c["final_reachability"] * c["episodes"] for c in tail)

@@ -74,6 +74,10 @@ def test_tcp_conversion():
     assert np.allclose(np.cross(poses[:, :3, 0], poses[:, :3, 1]), poses[:, :3, 2])
     back = tcp_poses_to_grasps(poses, g.widths, g.scores, approach_offset_m=0.01)
     assert np.allclose(back.translations, g.transform(T).translations)
+    # one offset per grasp: the same as converting each grasp on its own
+    offsets = np.array([0.0, 0.01, -0.02])
+    each = [grasps_to_tcp_poses(g[i:i + 1], T, approach_offset_m=float(offsets[i]))[0] for i in range(3)]
+    assert np.allclose(grasps_to_tcp_poses(g, T, approach_offset_m=offsets), np.stack(each))
 
 
 def test_save_load(tmp_path):
