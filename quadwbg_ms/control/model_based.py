@@ -71,8 +71,11 @@ class ModelBased5DConfig:
     """Slew-rate limit on the commanded height (m/s): a step in h becomes a ramp."""
     pitch_rate_limit_rad_s: float = 0.6
     """Slew-rate limit on the commanded pitch (rad/s)."""
-    stance_width_offset_m: float = 0.0
-    """Extra lateral spread of the nominal feet (m), positive = wider."""
+    stance_width_offset_m: float = 0.08
+    """Extra lateral spread of the nominal feet (m), positive = wider. With hip-width feet (0) the trot's
+    diagonal support line passes up to 9 cm beside a CoM shifted 0.2 m forward (Table I) and the
+    crouched body rolls over; 8 cm wider cut the Table I falls on the tuning seeds from 7/20 to 0/20
+    (README "Locomotion")."""
     touchdown_depth_m: float = 0.01
     """Swing feet aim this far below the measured ground level, so they land by the end of swing (m)."""
     robot_mass_kg: float = 61.9

@@ -103,3 +103,31 @@ def test_walks_the_legged_robot_with_the_arm_moving(loco_env):
     assert turn[:, 1].mean() == pytest.approx(0.2, abs=0.08)
     assert np.abs(turn[:, 3] - 0.44).mean() < 0.03
     assert np.abs(turn[:, 4] - 0.2).mean() < 0.05
+
+
+def _steps_until_fall(env, ctrl, seed: int, steps: int) -> int | None:
+    env.reset(seed=seed)
+    u = env.unwrapped
+    for t in range(steps):
+        legs = ctrl.act(u.command, BaseState.from_env(u))
+        env.step(torch.cat([legs, u.arm_target(), torch.full((1, 1), 0.04)], dim=1))
+        if bool(u.agent.is_fallen()[0]):
+            return t
+    return None
+
+
+def test_wide_stance_stays_up_with_the_com_far_forward():
+    """Table I's worst case for this controller: CoM 0.2 m forward, commands resampled (crouching to
+    0.32 m at 5 s in this episode), arm moving. With hip-width feet (``stance_width_offset_m=0``) the
+    body rolls over at ~9 s; the default 8 cm wider stance keeps it up."""
+    from quadwbg_ms.eval.loco import make_env
+
+    env, _ = make_env(False, only="com_x=0.2:0.2")
+    try:
+        hip_width = ModelBased5DController(1, ModelBased5DConfig(stance_width_offset_m=0.0))
+        narrow = _steps_until_fall(env, hip_width, 2, 520)
+        assert float(env.unwrapped.com_offset_m[0, 0]) == pytest.approx(0.2)
+        assert narrow is not None and narrow > 250
+        assert _steps_until_fall(env, ModelBased5DController(1), 2, 520) is None
+    finally:
+        env.close()
