@@ -14,7 +14,9 @@ feasible proposals, the ``gorm.num_candidates`` with the highest RM reachability
 random subset): the reward then pulls the body towards the best base poses, not the nearest of
 any above the threshold (random candidates averaged 0.64-0.73 reachability by height, the best
 feasible proposal 0.78-0.90). There are no contacts in the twin: the trunk can pass through supports
-(GORM's candidates avoid them, the path to them is not checked).
+(GORM's candidates avoid them, the path to them is not checked); the ``support_collision`` reward
+term (weight in the reward dataclasses, 0 = off) penalises each step the body spheres touch the
+support box.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Literal
 import torch
 
 from quadwbg_ms.reach import GORM, GORMConfig, ReachabilityMap, SupportBoxes
+from quadwbg_ms.reach.supports import BodySpheres
 from quadwbg_ms.rl import planner_rewards as terms
 from quadwbg_ms.rl.grasp_targets import SUPPORT_HEIGHTS_M, GraspAnnotationConfig, PlannerScene, sample_scenes
 from quadwbg_ms.rl.planner_obs import OBS_DIM, planner_observation, target_in_body
@@ -150,6 +153,8 @@ class PlannerTwinEnv:
         logger.info("planner pool: %d targets (%.0f %% with GORM candidates)", len(self.pool.support_height_m),
                     100 * float((self.pool_gorm.num_valid > 0).float().mean()))
         self.twin = Base5DTwin(e, config.twin)
+        self.pool_supports = self.pool.supports()
+        self.body_spheres = BodySpheres()
         self.tcp_in_body = ready_tcp_in_body()
         self.pool_idx = torch.zeros(e, dtype=torch.long)
         self.gorm = self._gorm_rows(self.pool_idx)
@@ -240,11 +245,18 @@ class PlannerTwinEnv:
         extras = dict(time_outs=done.clone(), final_reachability=final, log=log)
         return self.observation(), reward, done, extras
 
+    def support_contact(self, base: torch.Tensor | None = None) -> torch.Tensor:
+        """1 where the body touches the env's support at ``base`` (default: the current pose). Shape: (E,)."""
+        base = self.twin.base_pose() if base is None else base
+        return terms.support_collision(self.body_spheres, _index_supports(self.pool_supports, self.pool_idx), base)
+
     def _reward_terms(self, base: torch.Tensor, a: torch.Tensor, cmd: torch.Tensor) -> dict[str, torch.Tensor]:
         rate = terms.action_rate_l2(a, self.last_action)
         acc = terms.action_acceleration_l2(a, self.last_action, self.last_last_action)
+        contact = self.support_contact(base)
         if self.config.reward == "gorm":
-            return dict(gorm=terms.gorm_reward(self.gorm, base), action_rate_l2=rate, action_acceleration_l2=acc)
+            return dict(gorm=terms.gorm_reward(self.gorm, base), action_rate_l2=rate, action_acceleration_l2=acc,
+                        support_collision=contact)
         w = self.config.vbc_weights
         dist = self._tcp_distance(base, self.target_pose)
         approach = terms.tcp_approach_progress(self.closest_tcp_m, dist, w.approach_scale_per_m)
@@ -256,7 +268,7 @@ class PlannerTwinEnv:
             base_distance_tanh=terms.base_distance_tanh(base, self.object_xy, w.base_distance_m,
                                                         w.base_distance_scale_per_m),
             stand_still_when_close=terms.stand_still_when_close(cmd, dist, w.close_distance_m, w.still_speed_scale),
-            action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero)
+            action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero, support_collision=contact)
 
 
 __all__ = ["OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_gorm", "build_pool"]

@@ -4,6 +4,10 @@ Two reward sets (per high-level step, weights in the config dataclasses):
 
 * **GORM** (paper §III-D): ``r = exp(-(min d_GORM)^2)`` from ``quadwbg_ms.reach.GORM.reward``,
   plus the same small action-rate / acceleration penalties as the VBC set.
+* Both sets: ``support_collision``, 1 while a body sphere (trunk grid and leg columns,
+  ``reach.BodySpheres``, the spheres GORM's own feasibility check uses) touches the support box.
+  The twin has no contacts, so without it a planner learns to drive the trunk through the table;
+  in the task the body then hits the table and is pushed off its path.
 * **VBC "w/o GORM"** (the paper's ablation: VBC's approach and assistant rewards): the TCP
   approach term ``tanh(10 max(0, closest-so-far - current))``, base heading cosine, base
   approach ``1 - tanh(2 max(0, d_base - 0.6 m))``, stand-still-when-close and the
@@ -30,6 +34,9 @@ class GORMRewardWeights:
     """``exp(-(min d)^2)``, d = Euclidean (m) + geodesic (rad) distance to the nearest GORM pose."""
     action_rate_l2: float = -0.001
     action_acceleration_l2: float = -0.001
+    support_collision: float = 0.0
+    """Per step with the body touching the support (:func:`support_collision`); 0 = off (the shipped
+    checkpoints were trained without it)."""
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -49,6 +56,8 @@ class VBCRewardWeights:
     """VBC's lifting term: needs the grasp module; no signal in the twin (see the module docstring)."""
     pick_up: float = 0.0
     """VBC's pick-up bonus: needs the grasp module; no signal in the twin."""
+    support_collision: float = 0.0
+    """Per step with the body touching the support (:func:`support_collision`); 0 = off."""
     approach_scale_per_m: float = 10.0
     """Slope of the approach term's tanh."""
     base_distance_m: float = 0.6
@@ -102,6 +111,24 @@ def stand_still_when_close(command: torch.Tensor, tcp_distance_m: torch.Tensor, 
     return (tcp_distance_m < close_m).to(command) * (1.0 - torch.tanh(speed / speed_scale))
 
 
+def support_collision(spheres, supports, base_pose: torch.Tensor, margin_m: float = 0.0) -> torch.Tensor:
+    """1 where any body sphere at the base pose touches the env's support box, else 0.
+
+    Args:
+        spheres: a ``reach.BodySpheres``.
+        supports: ``reach.SupportBoxes`` of the envs (E, B).
+        base_pose: trunk poses. Shape: (E, 4, 4).
+        margin_m: extra clearance counted as contact.
+
+    Returns:
+        Shape: (E,).
+    """
+    from quadwbg_ms.reach.supports import spheres_hit_boxes
+
+    centres, radii = spheres.world(base_pose)
+    return spheres_hit_boxes(centres[:, None], radii, supports, margin_m)[:, 0].to(base_pose.dtype)
+
+
 def action_rate_l2(action: torch.Tensor, last_action: torch.Tensor) -> torch.Tensor:
     """``|a_t - a_{t-1}|^2`` of the normalised actions. Shape: (E, 5), (E, 5) -> (E,)."""
     return (action - last_action).square().sum(-1)
@@ -115,4 +142,4 @@ def action_acceleration_l2(action: torch.Tensor, last_action: torch.Tensor, last
 
 __all__ = ["GORMRewardWeights", "VBCRewardWeights", "action_acceleration_l2", "action_rate_l2",
            "base_distance_tanh", "base_heading_cosine", "gorm_reward", "stand_still_when_close",
-           "tcp_approach_progress"]
+           "support_collision", "tcp_approach_progress"]

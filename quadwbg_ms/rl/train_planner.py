@@ -25,6 +25,7 @@ import yaml
 
 from quadwbg_ms.reach import GORMConfig, ReachabilityMap, RMConfig, load_or_build
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
+from quadwbg_ms.rl.planner_rewards import GORMRewardWeights, VBCRewardWeights
 from quadwbg_ms.rl.run_files import load_policy, plain
 from quadwbg_ms.rl.vec_env import PlannerVecEnv
 
@@ -78,6 +79,9 @@ class TrainPlannerConfig:
     """GORM candidates: a random feasible subset or the most reachable ones (``PlannerEnvConfig``)."""
     gorm_candidates: int = 16
     """GORM candidates kept per target (``GORMConfig.num_candidates``)."""
+    support_collision_weight: float = 0.0
+    """Weight of the ``support_collision`` term (per step with the body touching the support; e.g.
+    -1.0), added to either reward set; 0 = off."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
 
@@ -135,7 +139,9 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
     rm = rm if rm is not None else load_or_build(RMConfig(), progress=False)
     env_cfg = PlannerEnvConfig(num_envs=cfg.num_envs, reward=cfg.reward, pool_size=cfg.pool_size, seed=cfg.seed,
                                gorm_selection=cfg.gorm_selection,
-                               gorm=GORMConfig(num_candidates=cfg.gorm_candidates))
+                               gorm=GORMConfig(num_candidates=cfg.gorm_candidates),
+                               gorm_weights=GORMRewardWeights(support_collision=cfg.support_collision_weight),
+                               vbc_weights=VBCRewardWeights(support_collision=cfg.support_collision_weight))
     env = _StatsVecEnv(PlannerTwinEnv(env_cfg, rm))
     setup_s = time.perf_counter() - t0
     train_cfg = rsl_rl_config(cfg)

@@ -10,6 +10,7 @@ import yaml
 
 from quadwbg_ms.reach import RMConfig, cache_path, load_or_build
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
+from quadwbg_ms.rl.planner_rewards import GORMRewardWeights
 from quadwbg_ms.rl.train_planner import PPOConfig, TrainPlannerConfig, load_policy, run_train
 
 COARSE = RMConfig(voxel_size_m=0.1, num_orientations=64, num_samples=1_000_000)
@@ -84,3 +85,19 @@ def test_resume_continues_iterations_and_curve(rm, tmp_path):
     assert fig["env_steps_high_level_total"] == 5 * 8 * 64
     assert (tmp_path / "b" / "training_curve.png").is_file()
     assert (tmp_path / "b" / "command.txt").read_text() == "pytest\npytest\n"
+
+
+def test_support_collision_weight_reaches_the_reward(rm):
+    cfg = PlannerEnvConfig(num_envs=32, pool_size=32, episode_high_level_steps=5, heights_m=(0.75,),
+                           gorm_weights=GORMRewardWeights(support_collision=-1.0))
+    env = PlannerTwinEnv(cfg, rm)
+    # put every body inside its table: the term is 1 everywhere and costs exactly its weight
+    table = env.pool_supports.pose[env.pool_idx, 0, :3, 3]
+    env.twin.reset(torch.arange(32), table[:, :2], torch.zeros(32))
+    assert bool((env.support_contact() == 1.0).all())
+    base = env.twin.base_pose()
+    parts = env._reward_terms(base, torch.zeros(32, 5), torch.zeros(32, 5))
+    free = {k: v for k, v in parts.items() if k != "support_collision"}
+    weights = cfg.gorm_weights.as_dict()
+    total = sum(weights[k] * v for k, v in parts.items())
+    assert torch.allclose(total, sum(weights[k] * v for k, v in free.items()) - 1)

@@ -104,3 +104,15 @@ def test_reward_terms():
     assert float(terms.stand_still_when_close(cmd, torch.tensor([0.5, 0.5])).sum()) == 0.0
     a0, a1, a2 = torch.zeros(1, 5), torch.ones(1, 5), 2 * torch.ones(1, 5)
     assert float(terms.action_rate_l2(a2, a1)) == 5.0 and float(terms.action_acceleration_l2(a2, a1, a0)) == 0.0
+
+
+def test_support_collision_term_on_hand_made_poses():
+    from quadwbg_ms.reach.supports import BodySpheres, SupportBoxes
+
+    # a 0.75 m table whose near edge is 0.5 m in front of the origin
+    table = SupportBoxes.table(torch.tensor([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]]), (1.0, 1.0),
+                               torch.tensor([0.75, 0.75, 0.0]))
+    # body under the table top / well clear of it / a floor scene (no support box) at the same pose
+    base = make_pose(torch.eye(3).repeat(3, 1, 1), torch.tensor([[0.9, 0.0, 0.5], [-0.4, 0.0, 0.5], [0.9, 0.0, 0.5]]))
+    hit = terms.support_collision(BodySpheres(), table, base)
+    assert hit.tolist() == [1.0, 0.0, 0.0]
