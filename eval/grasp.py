@@ -122,7 +122,8 @@ def run_trial(env, perception, seed: int, variant: str) -> dict:
     # graspnet's depth is how far the fingertips reach past the grasp point: align our fingertips
     offset = float(grasps.depths[0]) - spec.GRIPPER.fingertip_beyond_tcp_m
     tcp = grasps_to_tcp_poses(grasps[:1], frame.T_base_from_cam, approach_offset_m=offset)[0]
-    record.update(grasp_width_m=float(grasps.widths[0]), grasp_score=float(grasps.scores[0]))
+    record.update(grasp_width_m=float(grasps.widths[0]), grasp_score=float(grasps.scores[0]),
+                  see_through=bool(getattr(perception, "last_see_through", False)))
     return dict(record, outcome=execute_grasp(env, tcp))
 
 

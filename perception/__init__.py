@@ -31,6 +31,7 @@ from .pipeline import Perception, PerceptionConfig, PerceptionOutput
 from .pointcloud import estimate_normals, masked_cloud, voxel_downsample
 from .protocols import Segmenter, Tracker
 from .registration import RegistrationMaps, fill_depth_holes, registration_maps
+from .silhouette import SilhouetteConfig, silhouette_solid
 from .stereo import StereoConfig, StereoDepth, StereoResult
 from .tcp import grasps_to_tcp_poses, tcp_poses_to_grasps
 from .tracker import FlowTracker, FlowTrackerConfig
@@ -60,6 +61,7 @@ __all__ = [
     "PerceptionOutput",
     "RegistrationMaps",
     "Segmenter",
+    "SilhouetteConfig",
     "StereoConfig",
     "StereoDepth",
     "StereoResult",
@@ -76,6 +78,7 @@ __all__ = [
     "masked_cloud",
     "project_points",
     "registration_maps",
+    "silhouette_solid",
     "tcp_poses_to_grasps",
     "transform_points",
     "voxel_downsample",

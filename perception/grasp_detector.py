@@ -79,6 +79,13 @@ class GraspDetectorConfig:
     centre_weight: float = 0.7
     """Share of the score that rewards grasp centres near the target's centroid (measured across
     the approach axis): grasps through the middle hold with less torque and do not pinch corners."""
+    centre_vertical_weight: float = 0.5
+    """With gravity known, the centring distance also counts this times the grasp centre's
+    height above or below the centroid (the part along the approach that the
+    across-the-approach distance leaves out for tilted and top-down approaches): a grasp high
+    on a tall target (the top of a drill's body, a bottle's cap) lets the target swing about
+    the closing line when the arm moves. Half weight: a cup's rim, a few centimetres above
+    its centroid, stays the cup's best grasp. 0 = off."""
     centre_sigma_m: float = 0.03
     """Length scale of the centring term ``exp(-(d / sigma)^2)``."""
     mirror_unseen_back: bool = True
@@ -240,8 +247,13 @@ class AntipodalGraspDetector:
         view /= np.linalg.norm(view, axis=1, keepdims=True)
         approach_align = np.clip(np.einsum("ij,ij->i", R[:, :, 0], view), 0.0, 1.0)
         offset = t - centroid
-        offset -= np.einsum("ij,ij->i", offset, R[:, :, 0])[:, None] * R[:, :, 0]  # across the approach
-        centring = np.exp(-np.sum(offset * offset, axis=1) / c.centre_sigma_m ** 2)
+        along = np.einsum("ij,ij->i", offset, R[:, :, 0])
+        offset -= along[:, None] * R[:, :, 0]  # across the approach
+        d2 = np.sum(offset * offset, axis=1)
+        if c.centre_vertical_weight > 0 and down is not None:
+            d_unit = np.asarray(down, float) / np.linalg.norm(down)
+            d2 = d2 + (c.centre_vertical_weight * along * (R[:, :, 0] @ d_unit)) ** 2  # height left out
+        centring = np.exp(-d2 / c.centre_sigma_m ** 2)
         uncentred = quality * ((1.0 - c.approach_weight) + c.approach_weight * approach_align)
         score = uncentred * ((1.0 - c.centre_weight) + c.centre_weight * centring)
         keep = uncentred >= c.min_score

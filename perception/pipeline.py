@@ -24,9 +24,17 @@ from .errors import EmptyCloudError, EmptyMaskError, NotInitialisedError, Target
 from .frame import Frame
 from .grasp_detector import AntipodalGraspDetector, GraspDetectorConfig
 from .grasp_group import GraspGroup
-from .pointcloud import masked_cloud
+from .pointcloud import complete_depth_in_mask, drop_detached, masked_cloud
 from .protocols import Segmenter, Tracker
 from .registration import registration_maps
+from .silhouette import (
+    SilhouetteConfig,
+    inside_silhouette_solid,
+    looks_see_through,
+    silhouette_height,
+    silhouette_solid,
+    support_height,
+)
 from .stereo import StereoConfig, StereoDepth
 from .tracker import FlowTracker, FlowTrackerConfig
 
@@ -51,8 +59,21 @@ class PerceptionConfig:
     """Fewer valid target points raise :class:`EmptyCloudError`."""
     mask_erode_px: int = 1
     """Mask erosion before building the target cloud (drops boundary pixels)."""
+    complete_target_depth: bool = True
+    """Stereo depth only: clean and complete the depth under the target mask before building the
+    target cloud (:func:`~quadwbg_ms.perception.pointcloud.complete_depth_in_mask`: outliers
+    against the local median dropped, masked median filter, holes filled from their rim), so the
+    cloud spans the mask's RGB silhouette. The scene cloud and the tracker see the raw depth.
+    Then the target cloud's parts detached from its main body are dropped
+    (:func:`~quadwbg_ms.perception.pointcloud.drop_detached`)."""
     scene_margin_m: float = 0.15
     """Scene points are gathered in the image region this far around the target."""
+    see_through_fallback: bool = True
+    """Stereo depth with gravity known: when the target cloud is the support seen through the
+    target (a glass), grasp the solid of revolution that the mask's silhouette gives over the
+    support plane instead (:mod:`~quadwbg_ms.perception.silhouette`)."""
+    silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
+    """See-through test and silhouette solid."""
     detect_grasps: bool = True
     """Run the grasp detector (False: masks, depth and the target cloud only)."""
     object_id: int = 0
@@ -98,6 +119,8 @@ class Perception:
         self.tracker: Tracker = tracker or FlowTracker(self.config.tracker)
         self.detector = detector or AntipodalGraspDetector(self.config.grasp)
         self._initialised = False
+        self.last_see_through = False
+        """The latest grasps came from the silhouette solid (a see-through target)."""
         self.last_output: PerceptionOutput | None = None
         """Full output of the latest ``reset`` / ``step``."""
 
@@ -220,16 +243,34 @@ class Perception:
         c = self.config
         grasps = GraspGroup()
         obj = np.zeros((0, 3))
+        self.last_see_through = False
         t0 = time.perf_counter()
+        target_depth = depth
+        if c.complete_target_depth and frame.depth_m is None:
+            target_depth = complete_depth_in_mask(depth, mask)
         if not c.detect_grasps:  # the target cloud still comes out, however sparse (its centroid steers the arm)
             try:
-                obj = masked_cloud(depth, frame.K_ir, mask, 3, c.mask_erode_px)
+                obj = masked_cloud(target_depth, frame.K_ir, mask, 3, c.mask_erode_px)
             except EmptyCloudError:
                 pass
         else:
-            obj = masked_cloud(depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
-            scene = backproject_depth(depth, frame.K_ir, self._scene_region(mask, obj, frame.K_ir))
+            stereo = frame.depth_m is None
             down = frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, -1.0]) if c.use_gravity else None
+            fallback = c.see_through_fallback and stereo and down is not None
+            try:
+                obj = masked_cloud(target_depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
+            except EmptyCloudError:
+                if not fallback:
+                    raise
+                obj = np.zeros((0, 3))  # a transparent target may have (almost) no depth of its own
+            if c.complete_target_depth and stereo:
+                obj = drop_detached(obj)
+            scene = backproject_depth(depth, frame.K_ir, self._scene_region(mask, obj, frame.K_ir, depth))
+            if fallback:
+                obj = self._see_through(obj, scene, mask, frame.K_ir, -down)
+            if len(obj) < c.min_cloud_points:
+                raise EmptyCloudError(f"only {len(obj)} target points (need {c.min_cloud_points}); "
+                                      "the target may be transparent, specular or too close")
             grasps = self.detector.detect(obj, scene, np.zeros(3), c.object_id, down=down)
             if len(grasps) == 0:
                 logger.info("no collision-free grasp on the target in this frame")
@@ -237,11 +278,47 @@ class Perception:
         self.last_output = PerceptionOutput(mask, grasps, depth, rgb_ir, obj, timings)
         return mask, grasps
 
-    def _scene_region(self, mask: np.ndarray, obj: np.ndarray, K: np.ndarray) -> np.ndarray:
-        """Non-target pixels in the mask's box grown by ``scene_margin_m`` at the target depth."""
+    def _see_through(self, obj: np.ndarray, scene: np.ndarray, mask: np.ndarray, K: np.ndarray,
+                     up: np.ndarray) -> np.ndarray:
+        """The target cloud without the support seen through the target (see
+        :mod:`~quadwbg_ms.perception.silhouette`): the silhouette solid when the cloud is (almost)
+        all support, the cloud without its points on the support when they are most of it (a
+        partly see-through target), else ``obj`` unchanged."""
+        sc = self.config.silhouette
+        h_support = support_height(scene, up)
+        if h_support is None:
+            return obj
+        profile = silhouette_height(mask, K, up, h_support, sc)
+        if profile is not None and looks_see_through(obj, profile["top"], up, h_support, sc):
+            solid = silhouette_solid(mask, K, up, h_support, sc)
+            if len(solid) >= self.config.min_cloud_points:
+                logger.info("the target looks see-through: grasping its silhouette solid (%d points)", len(solid))
+                self.last_see_through = True
+                return solid
+        on_support = obj @ (up / np.linalg.norm(up)) - h_support < sc.support_band_m
+        if len(obj) == 0 or on_support.mean() < sc.min_on_support:
+            return obj
+        rest = obj[~on_support]
+        if profile is not None and len(rest) and inside_silhouette_solid(rest, profile, sc).mean() < sc.min_consistent:
+            solid = silhouette_solid(mask, K, up, h_support, sc)
+            if len(solid) >= self.config.min_cloud_points:
+                logger.info("the target looks see-through (stereo points outside its silhouette solid)")
+                self.last_see_through = True
+                return solid
+        return rest if len(rest) >= self.config.min_cloud_points else obj
+
+    def _scene_region(self, mask: np.ndarray, obj: np.ndarray, K: np.ndarray,
+                      depth: np.ndarray | None = None) -> np.ndarray:
+        """Non-target pixels in the mask's box grown by ``scene_margin_m`` at the target depth
+        (the target cloud's median depth; without target points, the median valid depth in the
+        mask's box)."""
         h, w = mask.shape
         vs, us = np.nonzero(mask)
-        z = float(np.median(obj[:, 2]))
+        if len(obj):
+            z = float(np.median(obj[:, 2]))
+        else:
+            box = depth[vs.min():vs.max() + 1, us.min():us.max() + 1] if depth is not None else np.zeros(0)
+            z = float(np.median(box[box > 0])) if np.any(box > 0) else 0.5
         pad = int(np.ceil(K[0, 0] * self.config.scene_margin_m / max(z, 1e-3)))
         region = np.zeros_like(mask, dtype=bool)
         v0, v1 = max(vs.min() - pad, 0), min(vs.max() + pad + 1, h)

@@ -12,7 +12,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from .camera import backproject_depth
 from .errors import EmptyCloudError
 
-__all__ = ["masked_cloud", "voxel_downsample", "estimate_normals", "crop_ball", "min_area_rectangle_axes"]
+__all__ = ["masked_cloud", "complete_depth_in_mask", "drop_detached", "voxel_downsample", "estimate_normals",
+           "crop_ball", "min_area_rectangle_axes"]
 
 
 def masked_cloud(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray, min_points: int = 30,
@@ -45,6 +46,119 @@ def masked_cloud(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray, min_point
             "the target may be transparent, specular or too close"
         )
     return pts
+
+
+def _window_median(values: np.ndarray, window: int, at: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Lower median and count of the finite values in each ``window`` x ``window`` neighbourhood.
+
+    Args:
+        values: NaN = no value. Shape: (H, W).
+        at: Only these pixels (the others get NaN and 0). Shape: (H, W), bool.
+
+    Returns:
+        median (NaN where a neighbourhood has no finite value), count. Each Shape: (H, W).
+    """
+    r = window // 2
+    padded = np.pad(values, r, constant_values=np.nan)
+    stack = np.lib.stride_tricks.sliding_window_view(padded, (window, window))
+    median = np.full(values.shape, np.nan, np.float32)
+    count = np.zeros(values.shape, np.int64)
+    rows, cols = np.nonzero(np.ones(values.shape, bool) if at is None else at)
+    if len(rows) == 0:
+        return median, count
+    win = stack[rows, cols].reshape(len(rows), -1)
+    finite = np.isfinite(win)
+    n = finite.sum(axis=1)
+    ranked = np.sort(np.where(finite, win, np.inf), axis=1)
+    med = np.take_along_axis(ranked, np.maximum((n - 1) // 2, 0)[:, None], axis=1)[:, 0]
+    median[rows, cols] = np.where(n > 0, med, np.nan)
+    count[rows, cols] = n
+    return median, count
+
+
+def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 5, outlier_m: float = 0.012,
+                           fill_passes: int = 4, min_support: int = 6, smooth: bool = True) -> np.ndarray:
+    """Clean and complete stereo depth inside a target mask (the mask's own pixels only).
+
+    Stereo leaves holes on the target (occlusion bands, weak texture, the flying-pixel and
+    RGB-edge bands at its silhouette) and wrong values at its edges; a grasp detector then
+    sees a target cut short on one side and centres its grasp off the middle. The mask comes
+    from RGB and keeps the true silhouette. Per pixel of the mask, over the masked valid
+    pixels of its ``window`` neighbourhood: a value further than ``outlier_m`` from the local
+    median is dropped; with ``smooth`` every kept value becomes that median (a masked median
+    filter: stereo noise of a few mm turns point normals by tens of degrees at 5 mm voxels);
+    then ``fill_passes`` passes give each masked pixel without depth the median of the
+    neighbourhood when at least ``min_support`` masked pixels there have depth (each pass
+    grows the filled area by ``window // 2`` pixels, so holes are filled from their rim,
+    never across the silhouette). Pixels outside the mask are returned unchanged.
+
+    Args:
+        depth_m: Depth, 0 = invalid. Shape: (H, W).
+        mask: Target mask in the depth view. Shape: (H, W).
+
+    Returns:
+        Depth, 0 = invalid, float32. Shape: (H, W).
+    """
+    out = np.asarray(depth_m, dtype=np.float32).copy()
+    m = np.asarray(mask, bool)
+    if not m.any():
+        return out
+    vs, us = np.nonzero(m)
+    pad = window // 2 + 1
+    v0, v1 = max(int(vs.min()) - pad, 0), min(int(vs.max()) + pad + 1, m.shape[0])
+    u0, u1 = max(int(us.min()) - pad, 0), min(int(us.max()) + pad + 1, m.shape[1])
+    crop_m = m[v0:v1, u0:u1]
+    d = out[v0:v1, u0:u1]
+    values = np.where(crop_m & (d > 0), d, np.nan).astype(np.float32)
+    median, count = _window_median(values, window, np.isfinite(values))
+    keep = np.isfinite(values) & (np.abs(values - median) <= outlier_m) & (count >= min_support // 2)
+    values = np.where(keep, median if smooth else values, np.nan)
+    for _ in range(fill_passes):
+        todo = crop_m & np.isnan(values)
+        if not todo.any():
+            break
+        median, count = _window_median(values, window, todo)
+        fill = todo & (count >= min_support)
+        if not fill.any():
+            break
+        values = np.where(fill, median, values)
+    out[v0:v1, u0:u1] = np.where(crop_m, np.nan_to_num(values, nan=0.0), d)
+    return out
+
+
+def drop_detached(points: np.ndarray, voxel_m: float = 0.005, gap_voxels: int = 1, keep_ratio: float = 0.25,
+                  max_cells: int = 4_000_000) -> np.ndarray:
+    """Remove the parts of a cloud detached from its main body (stereo blobs under the mask).
+
+    The points are binned into ``voxel_m`` voxels; occupied voxels, dilated by ``gap_voxels``
+    (gaps up to about ``(2 * gap_voxels + 1) * voxel_m`` are bridged), are split into
+    26-connected components; components with fewer than ``keep_ratio`` times the points of
+    the largest one are dropped (e.g. a patch of the support or of a mismatched depth that the
+    mask covers, centimetres off the target's surface).
+
+    Shape: (N, 3) -> (M, 3); the input unchanged when it is empty or spans too many voxels.
+    """
+    from scipy import ndimage
+
+    if points.shape[0] == 0:
+        return points
+    cells = np.floor(points / voxel_m).astype(np.int64)
+    cells -= cells.min(axis=0) - gap_voxels
+    shape = cells.max(axis=0) + gap_voxels + 1
+    if int(np.prod(shape)) > max_cells:
+        return points
+    grid = np.zeros(shape, bool)
+    grid[cells[:, 0], cells[:, 1], cells[:, 2]] = True
+    if gap_voxels > 0:
+        grid = ndimage.binary_dilation(grid, np.ones((3, 3, 3), bool), iterations=gap_voxels)
+    labels, n = ndimage.label(grid, np.ones((3, 3, 3), bool))
+    if n <= 1:
+        return points
+    lab = labels[cells[:, 0], cells[:, 1], cells[:, 2]]
+    sizes = np.bincount(lab, minlength=n + 1)
+    sizes[0] = 0
+    return points[sizes[lab] >= keep_ratio * sizes.max()]
 
 
 def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:

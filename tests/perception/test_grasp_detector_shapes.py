@@ -164,3 +164,25 @@ def test_rim_rule_takes_only_the_top_of_the_target():
     grasps = detector.detect(np.concatenate([sheet, block]), viewpoint=eye, down=DOWN)
     assert len(grasps) >= 1
     assert np.all(grasps.widths > 0.02)
+
+
+
+def test_height_term_moves_the_grasp_off_the_top_of_a_tall_target():
+    """A 24 cm post (4 x 3 cm): measured across the approach only, a top-down grasp on its top
+    is "centred"; counting the height above the centroid, a side grasp near its middle wins."""
+    rng = np.random.default_rng(0)
+    extents, centre = np.array([0.04, 0.03, 0.24]), np.array([0.0, 0.0, 0.12])
+    pts = rng.uniform(-0.5, 0.5, (8000, 3)) * extents
+    face = rng.integers(0, 3, 8000)
+    pts[np.arange(8000), face] = rng.choice([-0.5, 0.5], 8000) * extents[face]
+    normals = np.zeros_like(pts)
+    normals[np.arange(8000), face] = np.sign(pts[np.arange(8000), face])
+    eye = np.array([0.35, -0.25, 0.45])
+    obj = (pts + centre)[np.einsum("ij,ij->i", normals, eye - pts - centre) > 0]  # the faces the camera sees
+    floor = np.stack(np.meshgrid(np.linspace(-0.25, 0.25, 60), np.linspace(-0.25, 0.25, 60), [0.0]), -1).reshape(-1, 3)
+    floor = floor[(np.abs(floor[:, 0]) > 0.03) | (np.abs(floor[:, 1]) > 0.025)]
+    down = np.array([0.0, 0.0, -1.0])
+    top = AntipodalGraspDetector(GraspDetectorConfig(centre_vertical_weight=0.0)).detect(obj, floor, eye, down=down)
+    mid = AntipodalGraspDetector(GraspDetectorConfig()).detect(obj, floor, eye, down=down)
+    assert top.translations[0, 2] > 0.2 and top.rotation_matrices[0][2, 0] < -0.9  # top-down on the top
+    assert abs(mid.translations[0, 2] - 0.12) < 0.05 and abs(mid.rotation_matrices[0][2, 0]) < 0.3  # from the side
