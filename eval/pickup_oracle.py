@@ -3,16 +3,20 @@
 Isolates manipulation + perception from the planner. Per trial (``QuadWBG-PickUp-v1``, legged
 mode, ``pd_joint_pos``):
 
-1. reset with the trial's seed (object instance cycles through the category);
+1. reset with the trial's seed (object instance cycles through the category); the robot stands in
+   its reset pose until the object is at rest (an upright lemon falls over), whose height is then
+   the task's resting height;
 2. **oracle base**: GORM (:class:`quadwbg_ms.reach.GORM`, default TCP RM) is built for an oracle
    target — a top-down TCP pose at the object's ground-truth centre; where that has no feasible
    base (tall objects on the table: the fingers would be in the support), a horizontal side grasp
-   at the centre, then top-down at the top — with the support box as an obstacle, and the robot is
-   placed at the candidate **nearest** to its reset pose (position, yaw, height, pitch; legs posed
-   in closed form for that height and pitch, held by the leg PD: the body stands, no locomotion
-   controller, no planner policy). The arm starts looking at the object (look-at IK to the
-   ground-truth centre, camera in the tracking sphere) — the stand-in for "the robot sees the
-   target" at the start of the paper's pipeline;
+   at the centre, then top-down at the top — with the support box as an obstacle. Of the
+   candidates the legs can stand in, the 24 nearest to the reset pose (position, yaw, height,
+   pitch) are checked by the grasp planner on the oracle pose turned about world z (4 hand yaws
+   top-down, approach +-0.4 rad for the side grasp); the robot is placed at the nearest of the most
+   plannable (legs posed in closed form for that height and pitch, held by the leg PD: the body
+   stands, no locomotion controller, no planner policy). The arm starts looking at the object
+   (look-at IK to the ground-truth centre, camera in the tracking sphere) — the stand-in for "the
+   robot sees the target" at the start of the paper's pipeline;
 3. **perception**: first frame annotated with the ground-truth RGB mask (the human annotation);
    afterwards IR-stereo depth, tracked mask and detected grasps, one detection per high-level step
    (8 env steps at 50 Hz) while the tracking controller keeps the camera on the target; the grasps
@@ -24,12 +28,17 @@ mode, ``pd_joint_pos``):
    ``switched_by`` in the trial log says which), and ``unreachable`` if it finds nothing;
 5. **grasping**: plan (IK + body/support collision) over the ranked grasps, then the same grasps
    backed off 1.5 / 3 cm along the approach; pre-grasp -> grasp -> close -> lift, the lift following
-   the joint path of the lift line the planner checked.
+   the joint path of the lift line the planner checked;
+6. **second base**: when nothing was executed (no grasp detected, or none the planner could solve),
+   the robot is placed once more, at the checked candidate >= 0.1 m away from which the planner
+   can execute the most of the grasps detected so far, and steps 3-5 run again (perception starts
+   over with the ground-truth first-frame mask). ``placement`` and ``earlier_placements`` say so.
 
-Success = the task's own success (lifted > 0.35 m, TCP within 0.1 m, held 25 steps). Failure
-reasons: ``no_grasp``, ``unreachable``, ``ik_failure``, ``collision``, ``missed``, ``slipped``,
-``fallen``. Trials append to ``DIR/pickup_oracle_trials.jsonl``; a rerun with the same ``DIR``
-skips finished ones.
+Success = the task's own success (lifted > 0.35 m, held 25 steps) under both of its rules: the TCP
+within 0.1 m of the object's centre (``tcp_distance``, the task's default: ``outcome``) and both
+finger pads on the object (``grasped``: ``outcome_grasped``). Failure reasons: ``no_grasp``,
+``unreachable``, ``ik_failure``, ``collision``, ``missed``, ``slipped``, ``fallen``. Trials append to
+``DIR/pickup_oracle_trials.jsonl``; a rerun with the same ``DIR`` skips finished ones.
 """
 
 from __future__ import annotations
@@ -78,6 +87,20 @@ class PickupOracleConfig:
     plan_without_switch: bool = True
     """When no grasp reached the RM threshold during tracking, plan over the grasps anyway (the base
     is fixed in this evaluation, so the planner's IK + collision check decides); False: ``unreachable``."""
+    object_settle_steps: int = 200
+    """Most env steps after the reset (robot standing in its reset pose) for the object to come to rest
+    before the base is chosen: an object spawned in an unstable pose (the upright lemon) falls over in
+    ~2 s and rolled away from the detected grasp. Its resting height is then taken again
+    (:meth:`PickUpEnv.record_rest_height`)."""
+    base_check_candidates: int = 24
+    """Standable GORM candidates (nearest first) on which the planner checks the oracle grasp and its
+    yaw variants; the base is the nearest with the most plannable variants (0: the nearest, unchecked)."""
+    max_placements: int = 2
+    """Bases tried per trial: when the planner finds no feasible detected grasp (before any contact),
+    the robot is placed at the next base choice (>= 0.1 m away) and perception starts again."""
+    success_rule: str = "tcp_distance"
+    """The task's success rule giving ``outcome`` (``tcp_distance`` or ``grasped``, see
+    ``quadwbg_ms.tasks.pickup.SUCCESS_RULES``); both are recorded (``outcome_<rule>``)."""
 
 
 def _pose_from_raw(raw: torch.Tensor) -> torch.Tensor:
@@ -137,6 +160,21 @@ def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: tor
     return grasps_world[order], ok[order], reach[order]
 
 
+def _rot_z(theta: float) -> torch.Tensor:
+    c, s = math.cos(theta), math.sin(theta)
+    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=DT)
+
+
+def oracle_variants(name: str, pose: torch.Tensor) -> torch.Tensor:
+    """The oracle TCP pose turned about world z (top-down: 4 hand yaws over 135 deg; side: the approach
+    turned +-0.4 rad), the spread of grasps the detector returns around it. Shape: (4, 4) -> (V, 4, 4)."""
+    angles = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4) if name.startswith("top") else (-0.4, -0.2, 0.0, 0.2, 0.4)
+    out = pose.expand(len(angles), 4, 4).clone()
+    for i, a in enumerate(angles):
+        out[i, :3, :3] = _rot_z(a) @ pose[:3, :3]
+    return out
+
+
 def _oracle_targets(centre: torch.Tensor, robot_xyz: torch.Tensor, half_height_m: float):
     """Oracle TCP poses GORM places the base for, tried in turn until one has a feasible base:
     top-down at the object's centre; a horizontal side grasp at the centre, approaching from the
@@ -180,33 +218,86 @@ class OracleTrialRunner:
         self._executor_cls, self._switch_cls = GraspExecutor, PhaseSwitch
 
     # ------------------------------------------------------------------ placement
-    def place_at_gorm(self, u, height_m: float, generator: torch.Generator) -> dict:
-        """Put the robot at the GORM candidate nearest to its reset pose; returns settings used."""
+    def _plannable(self, bases: torch.Tensor, grasps: torch.Tensor, supports) -> torch.Tensor:
+        """How many of ``grasps`` the planner finds feasible (IK + collision + lift) from each base, arm
+        at the ready pose. Shape: (M, 4, 4), (V, 4, 4) -> (M,) long."""
+        from quadwbg_ms.control.manipulation import with_floor
+        from quadwbg_ms.control.manipulation.planning import arm_ready_qpos
+        from quadwbg_ms.reach.supports import SupportBoxes
+
+        m = bases.shape[0]
+        if supports is not None:
+            supports = SupportBoxes(supports.pose.expand(m, -1, -1, -1), supports.half_extents_m.expand(m, -1, -1),
+                                    supports.valid.expand(m, -1))
+        plan = self.planner.plan(arm_ready_qpos(m), grasps[None].expand(m, -1, -1, -1), bases,
+                                 with_floor(supports, m))
+        return (plan.candidate_failure == 0).sum(-1)
+
+    def base_choices(self, u, height_m: float, generator: torch.Generator) -> list[dict]:
+        """Bases to place the robot at, best first (at most ``max_placements``, >= 0.1 m apart).
+
+        For each oracle target (:func:`_oracle_targets`) GORM samples feasible bases; of those the legs
+        can stand in (GORM samples pitch over the full +-0.4 rad at every height; outside the leg
+        workspace the body tips over), the ``base_check_candidates`` nearest to the reset pose are
+        scored by how many of the target's :func:`oracle_variants` the planner can execute from there;
+        the order is most plannable, then nearest. A target whose best base plans at least half of the
+        variants is taken; otherwise the next target is tried and the best seen is kept."""
+        from quadwbg_ms.reach import GORM
+
+        centre = u.object_centre().cpu().to(DT)
+        base_now = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        supports = _support_boxes(u, height_m)
+        best = None
+        for name, target in _oracle_targets(centre[0], base_now[0, :3, 3], float(u.object_half_height_m[0])):
+            gorm = GORM.build(target[None], self.rm, supports, generator=generator)
+            if int(gorm.num_valid[0]) == 0:
+                continue
+            world = gorm.candidates_world()[0].to(DT)  # (K, 4, 4)
+            dist = gorm.distances(base_now.float())[0].to(DT)
+            ok = _standable(world[:, 2, 3], torch.asin((-world[:, 2, 0]).clamp(-1.0, 1.0)))
+            ok &= torch.arange(len(dist)) < int(gorm.num_valid[0])
+            if not bool(ok.any()):
+                continue
+            idx = torch.where(ok)[0]
+            idx = idx[torch.argsort(dist[idx])]
+            m = self.cfg.base_check_candidates
+            if m > 0:
+                idx = idx[:m]
+                variants = oracle_variants(name, target)
+                score = self._plannable(world[idx], variants, supports)
+                n_var = len(variants)
+            else:
+                idx, score, n_var = idx[:1], torch.zeros(1, dtype=torch.long), 0
+            order = idx[torch.sort(-score, stable=True).indices]
+            score = torch.sort(-score, stable=True).values.neg()
+            picks = []
+            for i, sc in zip(order.tolist(), score.tolist()):
+                if all(float(torch.linalg.norm(world[i, :3, 3] - world[j, :3, 3])) >= 0.1 for j, _ in picks):
+                    picks.append((i, sc))
+                if len(picks) >= self.cfg.max_placements:
+                    break
+            choices = [dict(kind=name, base=world[i][None], plannable=f"{sc}/{n_var}", score=sc / max(n_var, 1),
+                            gorm_reachability=float(gorm.reachability[0, i]), pool=world[order],
+                            pool_reachability=gorm.reachability[0, order]) for i, sc in picks]
+            if best is None or choices[0]["score"] > best[0]["score"]:
+                best = choices
+            if m <= 0 or 2 * picks[0][1] >= n_var:
+                break
+        if best is None:
+            raise NoBasePoseError("GORM found no feasible base pose the legs can stand in")
+        return best
+
+    def place_at(self, u, choice: dict) -> dict:
+        """Put the robot at a base choice (legs posed in closed form, arm looking at the object) and let
+        it settle; returns the settings used."""
         from mani_skill.utils.structs.pose import Pose
 
-        from quadwbg_ms.reach import GORM
         from quadwbg_ms.reach.so3 import invert_pose, matrix_to_quaternion
         from quadwbg_ms.robot import spec
         from quadwbg_ms.robot.legs import leg_qpos
 
         centre = u.object_centre().cpu().to(DT)
-        base_now = _pose_from_raw(u.base_pose.raw_pose.cpu())
-        gorm, kind, base = None, None, None
-        for name, target in _oracle_targets(centre[0], base_now[0, :3, 3], float(u.object_half_height_m[0])):
-            gorm = GORM.build(target[None], self.rm, _support_boxes(u, height_m), generator=generator)
-            if int(gorm.num_valid[0]) == 0:
-                continue
-            # nearest candidate whose height and pitch the legs can stand in (GORM samples pitch over
-            # the full +-0.4 rad at every height; outside the leg workspace the body tips over)
-            world = gorm.candidates_world()[0].to(DT)  # (K, 4, 4)
-            dist = gorm.distances(base_now.float())[0].to(DT)
-            ok = _standable(world[:, 2, 3], torch.asin((-world[:, 2, 0]).clamp(-1.0, 1.0)))
-            ok &= torch.arange(len(dist)) < int(gorm.num_valid[0])
-            if bool(ok.any()):
-                kind, base = name, world[int(torch.where(ok, dist, torch.inf).argmin())][None]
-                break
-        if kind is None:
-            raise NoBasePoseError("GORM found no feasible base pose the legs can stand in")
+        kind, base = choice["kind"], choice["base"]
         rot = base[0, :3, :3]
         yaw = math.atan2(float(rot[1, 0]), float(rot[0, 0]))
         pitch = math.asin(max(-1.0, min(1.0, float(-rot[2, 0]))))
@@ -227,24 +318,98 @@ class OracleTrialRunner:
         for _ in range(self.cfg.settle_steps):
             _step(u, legs, q_look[0], spec.GRIPPER.max_opening_m / 2)
         return dict(base_height_m=height, base_pitch_rad=pitch, base_yaw_rad=yaw, gorm_target=kind,
-                    gorm_reachability=float(gorm.reachability[0].max()))
+                    gorm_reachability=choice["gorm_reachability"], base_plannable=choice["plannable"])
+
+    def place_at_gorm(self, u, height_m: float, generator: torch.Generator) -> dict:
+        """Put the robot at the first of :meth:`base_choices`; returns the settings used."""
+        return self.place_at(u, self.base_choices(u, height_m, generator)[0])
 
     # ------------------------------------------------------------------ one trial
     def run_trial(self, env, seed: int, height_m: float) -> dict:
-        from quadwbg_ms.control.manipulation import GraspFailure, with_floor
-        from quadwbg_ms.perception import Annotation, PerceptionError
-        from quadwbg_ms.perception_io import frame_from_obs, target_mask
-        from quadwbg_ms.robot import spec
+        """One trial: base choices, then perception + grasp from each until one got to execution."""
+        from quadwbg_ms.control.manipulation import GraspFailure
 
         t0 = time.perf_counter()
         env.reset(seed=seed)
         u = env.unwrapped
         record = dict(seed=seed, object=u.object_instance[0], height_m=height_m)
         gen = torch.Generator().manual_seed(seed)
+        record["object_settle_steps"] = self.settle_object(u)
         try:
-            record.update(self.place_at_gorm(u, height_m, gen))
+            choices = self.base_choices(u, height_m, gen)
         except NoBasePoseError as exc:
-            return dict(record, outcome=GraspFailure.UNREACHABLE.label, reason=str(exc))
+            return self._with_rules(dict(record, outcome=GraspFailure.UNREACHABLE.label, reason=str(exc)))
+        earlier, tried = [], []
+        for i in range(self.cfg.max_placements):
+            choice = choices[0] if i == 0 else self._next_base(choices, tried, height_m, u)
+            if choice is None:  # no other base: the last attempt is the result
+                earlier.pop()
+                break
+            tried.append(choice["base"][0, :3, 3])
+            self._last_candidates = None
+            rec = self._attempt(u, dict(record, placement=i + 1, **self.place_at(u, choice)), height_m, t0)
+            if rec.get("executed"):
+                break
+            # nothing touched yet (no grasp, or nothing the planner could solve): the next base
+            earlier.append({k: rec.get(k) for k in ("outcome", "gorm_target", "base_plannable", "plan_failure")})
+        return self._with_rules(dict(rec, earlier_placements=earlier))
+
+    def _next_base(self, choices: list[dict], tried: list[torch.Tensor], height_m: float, u) -> dict | None:
+        """The base for another try: of the checked GORM candidates >= 0.1 m from the bases tried, the one
+        from which the planner can execute the most of the grasps detected so far (the object has not
+        been touched; in the base-choice order among equals: most plannable oracle variants, nearest);
+        without detected grasps (or none plannable), the first of them in the base-choice order."""
+        pool, first = choices[0]["pool"], choices[0]
+        keep = torch.stack([torch.linalg.norm(pool[:, :3, 3] - t, dim=-1) >= 0.1 for t in tried]).all(0)
+        if not bool(keep.any()):
+            return None
+        idx = torch.where(keep)[0]
+        grasps = self._last_candidates
+        j, label = int(idx[0]), "next"
+        if grasps is not None and len(grasps) > 0:
+            grasps = grasps[: self.cfg.max_candidates]
+            score = self._plannable(pool[idx], grasps, _support_boxes(u, height_m))
+            if int(score.max()) > 0:
+                j, label = int(idx[int(score.argmax())]), f"{int(score.max())}/{len(grasps)} detected"
+        return dict(kind=first["kind"], base=pool[j][None], plannable=label,
+                    gorm_reachability=float(first["pool_reachability"][j]))
+
+    def settle_object(self, u) -> int:
+        """Step with the robot standing (reset pose) until the object rests: 10 consecutive steps under
+        5 mm/s and 0.05 rad/s, at most ``object_settle_steps``; then its rest height is recorded again.
+        Returns the steps taken."""
+        from quadwbg_ms.robot import spec
+
+        kf = u.agent.keyframe_qpos("stand")
+        legs = kf[u.agent.joint_indices(spec.LEG_JOINT_NAMES).cpu()]
+        arm = kf[u.agent.joint_indices(spec.ARM_JOINT_NAMES).cpu()]
+        still, steps = 0, 0
+        while steps < self.cfg.object_settle_steps and still < 10:
+            _step(u, legs, arm, spec.GRIPPER.max_opening_m / 2)
+            steps += 1
+            slow = float(torch.linalg.norm(u.object.linear_velocity[0])) < 0.005 and \
+                float(torch.linalg.norm(u.object.angular_velocity[0])) < 0.05
+            still = still + 1 if slow else 0
+        u.record_rest_height()
+        return steps
+
+    def _with_rules(self, rec: dict) -> dict:
+        """``outcome_<rule>`` for both success rules (a trial that never lifted fails both alike) and
+        ``outcome`` under ``cfg.success_rule``."""
+        from quadwbg_ms.tasks.pickup import SUCCESS_RULES
+
+        for rule in SUCCESS_RULES:
+            rec.setdefault(f"outcome_{rule}", rec["outcome"])
+        rec["outcome"] = rec[f"outcome_{self.cfg.success_rule}"]
+        return rec
+
+    def _attempt(self, u, record: dict, height_m: float, t0: float) -> dict:
+        """Perception, switch, plan and grasp from the current placement."""
+        from quadwbg_ms.control.manipulation import GraspFailure, with_floor
+        from quadwbg_ms.perception import Annotation, PerceptionError
+        from quadwbg_ms.perception_io import frame_from_obs, target_mask
+        from quadwbg_ms.robot import spec
+
         actor_id = int(u.object._objs[0].per_scene_id)
         arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
         supports = with_floor(_support_boxes(u, height_m), 1)
@@ -297,6 +462,7 @@ class OracleTrialRunner:
             candidates, _, _ = self._rank(pool, base, centre)
             switched_by = "planner"
         record["switched_by"] = switched_by
+        self._last_candidates = candidates
         if centre is not None:
             record["grasp_to_centre_m"] = [round(float(d), 4) for d in
                                            torch.linalg.norm(candidates[:, :3, 3] - centre, dim=-1)[:4]]
@@ -364,7 +530,10 @@ class OracleTrialRunner:
         ex = self._executor_cls(self.planner, 1)
         ex.start(torch.ones(1, dtype=torch.bool), candidates[plan.index][None][0], self.q_cmd, plan.q_pre, supports,
                  plan)
-        success, lost_stage, max_gain, steps = False, None, 0.0, 0
+        from quadwbg_ms.tasks.pickup import SUCCESS_RULES
+
+        record["executed"] = True
+        success, lost_stage, max_gain, steps = {r: False for r in SUCCESS_RULES}, None, 0.0, 0
         for _ in range(self.cfg.max_grasp_steps if max_steps is None else max_steps):
             steps += 1
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
@@ -376,13 +545,16 @@ class OracleTrialRunner:
             arm, fingers = ex.step(q_meas, base, grasping)
             self._send(u, arm[0], float(fingers[0]))
             info = u.evaluate()
-            success |= bool(info["success"][0])
+            for r in SUCCESS_RULES:
+                success[r] |= bool(info[f"success_{r}"][0])
             max_gain = max(max_gain, float(info["object_height_gain_m"][0]))
             if int(ex.stage[0]) in (int(Stage.DONE), int(Stage.FAILED)):
                 break
         info = u.evaluate()
-        outcome = ex.outcome(torch.tensor([success]), info["is_grasped"].cpu(), info["fallen"].cpu())
-        return dict(record, outcome="success" if success else GraspFailure(int(outcome[0])).label,
+        for r in SUCCESS_RULES:
+            outcome = ex.outcome(torch.tensor([success[r]]), info["is_grasped"].cpu(), info["fallen"].cpu())
+            record[f"outcome_{r}"] = "success" if success[r] else GraspFailure(int(outcome[0])).label
+        return dict(record, outcome=record[f"outcome_{self.cfg.success_rule}"],
                     final_stage=Stage(int(ex.stage[0])).name.lower(), held_after_close=bool(ex.held_after_close[0]),
                     lost_grasp_in=lost_stage, held_at_end=bool(info["is_grasped"][0]), grasp_steps=steps,
                     lift_commanded_m=float(ex.progress[0]),
@@ -462,7 +634,14 @@ REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slip
 
 
 def summarise(out: Path, cfg: PickupOracleConfig, done: dict, categories, heights, trials: int, seed: int) -> dict:
-    """Per category and height: success rate and failure counts; prints the table, writes the JSON."""
+    """Per category and height: success rate and failure counts under ``cfg.success_rule`` (``outcome``),
+    and the success rate under each task success rule (``outcome_<rule>``; older logs have ``outcome``
+    only, the ``tcp_distance`` rule); prints the table, writes the JSON."""
+    from quadwbg_ms.tasks.pickup import SUCCESS_RULES
+
+    def rule_outcome(r: dict, rule: str) -> str:
+        return r.get(f"outcome_{rule}", r["outcome"] if rule == "tcp_distance" else "unknown")
+
     per, rows = {}, []
     for category in categories:
         for height in heights:
@@ -470,18 +649,32 @@ def summarise(out: Path, cfg: PickupOracleConfig, done: dict, categories, height
             outcomes = [r["outcome"] for r in recs]
             rate = float(np.mean([o == "success" for o in outcomes])) if recs else 0.0
             fails = {o: outcomes.count(o) for o in REASONS}
-            per.setdefault(category, {})[f"{float(height):.2f}"] = dict(trials=len(recs), success_rate=rate,
-                                                                       failures=fails)
-            rows.append([category, f"{float(height):.2f}", len(recs), f"{100 * rate:.1f}",
-                         " ".join(f"{k}={v}" for k, v in fails.items() if v) or "-"])
-    print_table("pick-up success, oracle base (GORM nearest), perception in the loop, legged, standing",
-                ["category", "height_m", "trials", "success %", "failures"], rows)
+            by_rule = {rule: float(np.mean([rule_outcome(r, rule) == "success" for r in recs])) if recs else 0.0
+                       for rule in SUCCESS_RULES}
+            per.setdefault(category, {})[f"{float(height):.2f}"] = dict(
+                trials=len(recs), success_rate=rate, failures=fails,
+                success_rate_by_rule=by_rule,
+                failures_by_rule={rule: {o: [rule_outcome(r, rule) for r in recs].count(o) for o in REASONS}
+                                  for rule in SUCCESS_RULES})
+            rows.append([category, f"{float(height):.2f}", len(recs)] + [f"{100 * by_rule[rule]:.1f}" for rule in
+                                                                           SUCCESS_RULES]
+                        + [" ".join(f"{k}={v}" for k, v in fails.items() if v) or "-"])
+    print_table("pick-up success, oracle base (GORM, planner-checked), perception in the loop, legged, standing",
+                ["category", "height_m", "trials"] + [f"success % ({rule})" for rule in SUCCESS_RULES]
+                + [f"failures ({cfg.success_rule})"], rows)
     all_recs = [r for (c, h, k), r in done.items() if c in categories and h in map(float, heights) and k < trials]
     doc = dict(result_header("pickup_oracle", seeds=list(range(seed, seed + trials)), trials=trials,
                              settings=dict(asdict(cfg), categories=list(categories), heights=list(heights))),
                per_category=per,
                overall_success_rate=float(np.mean([r["outcome"] == "success" for r in all_recs])) if all_recs else 0.0,
-               base_placement="GORM nearest candidate for an oracle top-down TCP pose at the object's true centre",
+               overall_success_rate_by_rule={
+                   rule: float(np.mean([rule_outcome(r, rule) == "success" for r in all_recs])) if all_recs else 0.0
+                   for rule in SUCCESS_RULES},
+               success_rule=cfg.success_rule,
+               base_placement="GORM candidates for an oracle TCP pose at the object's true centre (top-down, else "
+                              "side, else top-down at the top), the standable ones nearest the reset pose checked "
+                              "by the planner on yaw variants of that pose; most plannable then nearest; a second "
+                              "base when the planner finds no feasible detected grasp",
                issue_target=">= 90 % per category at floor and table heights, >= 30 trials per category")
     (out / "pickup_oracle.json").write_text(json.dumps(doc, indent=2) + "\n")
     return doc

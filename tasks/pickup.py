@@ -18,6 +18,12 @@ SUPPORT_FOOTPRINTS_M = {0.3: (0.40, 0.40), 0.75: (0.60, 1.00), 1.0: (0.40, 0.80)
 """Depth (towards the robot) and width of each support box."""
 HIGH_LEVEL_EPISODE_STEPS = 150
 HIDDEN_Z_M = -10.0
+SUCCESS_RULES = ("tcp_distance", "grasped")
+"""``tcp_distance``: lifted with the TCP within ``tcp_distance_m`` of the object's centre (the original
+proxy for "held"); ``grasped``: lifted with both finger pads pressing on the object (the agent's
+``is_grasping`` contact-force check) — the paper's "the target object has been picked up" (§IV)
+without penalising a firm grasp away from the bounding-box centre (drills by the handle, long boxes
+by an end)."""
 
 
 @dataclass(frozen=True)
@@ -56,9 +62,11 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
 
     **Success Conditions:**
     - the object is raised more than ``lift_height_m`` (0.35 m) above its resting height
-      with the TCP within ``tcp_distance_m`` (0.1 m) of the object's centre, held for
-      ``hold_steps`` (25) consecutive low-level steps, within 150 high-level steps
-      (1200 env steps at 50 Hz). ``fallen`` reports a robot whose trunk fell or tipped.
+      with the TCP within ``tcp_distance_m`` (0.1 m) of the object's centre (``success_rule=
+      "tcp_distance"``, the default) or with both finger pads on it (``success_rule="grasped"``),
+      held for ``hold_steps`` (25) consecutive low-level steps, within 150 high-level steps
+      (1200 env steps at 50 Hz). ``fallen`` reports a robot whose trunk fell or tipped. ``evaluate``
+      reports both rules (``success_tcp_distance``, ``success_grasped``); ``success`` is the chosen one.
 
     Args:
         object_category: one of the 7 categories, or None for any.
@@ -69,15 +77,18 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
             (bottles and cups only).
         support_height: 0, 0.3, 0.75, 1.0 or ``"random"``.
         lift_height_m, tcp_distance_m, hold_steps: the success thresholds.
+        success_rule: ``"tcp_distance"`` or ``"grasped"`` (see ``SUCCESS_RULES``).
     """
 
     def __init__(self, *args, object_category: str | None = None, object_id: str | None = None,
                  object_path: str | None = None, transparent: bool = False, support_height="random",
-                 lift_height_m: float = 0.35, tcp_distance_m: float = 0.1, hold_steps: int = 25, **kwargs):
+                 lift_height_m: float = 0.35, tcp_distance_m: float = 0.1, hold_steps: int = 25,
+                 success_rule: str = "tcp_distance", **kwargs):
         self.object_names, self.object_dirs = self._resolve_objects(object_category, object_id, object_path,
                                                                     transparent)
         if support_height != "random":
             _check_choice("support_height", support_height, SUPPORT_HEIGHTS_M)
+        _check_choice("success_rule", success_rule, SUCCESS_RULES)
         for name, value in dict(lift_height_m=lift_height_m, tcp_distance_m=tcp_distance_m,
                                 hold_steps=hold_steps).items():
             if not value > 0:
@@ -87,6 +98,7 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
         self.lift_height_m = float(lift_height_m)
         self.tcp_distance_m = float(tcp_distance_m)
         self.hold_steps = int(hold_steps)
+        self.success_rule = success_rule
         self.reward_weights = PickUpRewardWeights()
         super().__init__(*args, **kwargs)
 
@@ -152,11 +164,21 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
                 self.object_rest_z = torch.zeros(n)
                 self.support_height_m = torch.zeros(n)
                 self._hold_counter = torch.zeros(n, dtype=torch.int32)
+                self._hold_counter_grasped = torch.zeros(n, dtype=torch.int32)
                 self._last_counted_step = torch.full((n,), -1, dtype=torch.int32)
             self.object_rest_z[env_idx] = obj_p[:, 2]
             self.support_height_m[env_idx] = heights
             self._hold_counter[env_idx] = 0
+            self._hold_counter_grasped[env_idx] = 0
             self._last_counted_step[env_idx] = -1
+
+    def record_rest_height(self) -> None:
+        """Take the object's current height as its resting height (all envs), e.g. after an object
+        spawned in an unstable pose (the upright lemon) has fallen over and come to rest; restarts the
+        hold counters."""
+        self.object_rest_z[:] = self.object.pose.p[:, 2]
+        self._hold_counter[:] = 0
+        self._hold_counter_grasped[:] = 0
 
     # ------------------------------------------------------------------ evaluation
 
@@ -165,17 +187,26 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
         tcp_dist = torch.linalg.norm(self.agent.tcp_pose().p - centre, dim=1)
         height_gain = self.object.pose.p[:, 2] - self.object_rest_z
         is_grasped = self.agent.is_grasping(self.object)
-        lifted = (height_gain > self.lift_height_m) & (tcp_dist < self.tcp_distance_m)
+        raised = height_gain > self.lift_height_m
+        lifted_tcp = raised & (tcp_dist < self.tcp_distance_m)
+        lifted_grasped = raised & is_grasped
         steps = self.elapsed_steps.to(torch.int32).clone()  # clone: .to() may alias the env counter
         new_step = steps != self._last_counted_step
-        self._hold_counter = torch.where(lifted, self._hold_counter + new_step.int(),
+        self._hold_counter = torch.where(lifted_tcp, self._hold_counter + new_step.int(),
                                          torch.zeros_like(self._hold_counter))
+        self._hold_counter_grasped = torch.where(lifted_grasped, self._hold_counter_grasped + new_step.int(),
+                                                 torch.zeros_like(self._hold_counter_grasped))
         self._last_counted_step = steps
         fallen = self.agent.is_fallen()
+        success_tcp = (self._hold_counter >= self.hold_steps) & ~fallen
+        success_grasped = (self._hold_counter_grasped >= self.hold_steps) & ~fallen
+        by_grasp = self.success_rule == "grasped"
         return dict(
-            success=(self._hold_counter >= self.hold_steps) & ~fallen,
+            success=success_grasped if by_grasp else success_tcp,
+            success_tcp_distance=success_tcp,
+            success_grasped=success_grasped,
             is_grasped=is_grasped,
-            lifted=lifted,
+            lifted=lifted_grasped if by_grasp else lifted_tcp,
             fallen=fallen,
             fail=fallen,
             tcp_to_object_m=tcp_dist,
@@ -202,4 +233,5 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
         return self.compute_dense_reward(obs, action, info) / (w.tcp_to_object + w.grasped + w.lifted)
 
 
-__all__ = ["PickUpEnv", "SUPPORT_HEIGHTS_M", "PickUpRewardWeights", "tcp_to_object_tanh", "lift_progress"]
+__all__ = ["PickUpEnv", "SUPPORT_HEIGHTS_M", "SUCCESS_RULES", "PickUpRewardWeights", "tcp_to_object_tanh",
+           "lift_progress"]

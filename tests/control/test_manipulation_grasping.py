@@ -91,9 +91,10 @@ def test_first_feasible_candidate_is_chosen(planner):
     assert plan.candidate_failure[0].tolist() == [GraspFailure.IK_FAILURE, GraspFailure.NONE]
 
 
-def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600, lift_path=False):
-    """Kinematic loop: the arm follows its targets exactly; returns the executor and the stage log."""
-    ex = GraspExecutor(planner, 1)
+def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600, lift_path=False, sag=None, config=None):
+    """Kinematic loop: the arm follows its targets exactly (less ``sag``, rad per joint, when given);
+    returns the executor and the stage log (the TCP at the close: of the measured joints)."""
+    ex = GraspExecutor(planner, 1) if config is None else GraspExecutor(planner, 1, config)
     plan = planner.plan(_ready(), grasp_world[:, None], base_fn(0), with_floor(None, 1))
     assert plan.failure.tolist() == [GraspFailure.NONE]
     ex.start(torch.ones(1, dtype=torch.bool), grasp_world, _ready(), plan.q_pre, with_floor(None, 1),
@@ -102,6 +103,8 @@ def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600, lift_pa
     for k in range(steps):
         base = base_fn(k)
         q, fingers = ex.step(q, base, grasping_fn(ex))
+        if sag is not None:
+            q = q - sag
         stages.append(int(ex.stage[0]))
         if int(ex.stage[0]) == Stage.CLOSE and tcp_at_close is None:
             tcp_at_close = base[0] @ planner.chain.fk(q)[0]
@@ -176,6 +179,42 @@ def test_standable_postures_follow_the_leg_workspace():
     assert _standable(h, p).tolist() == [False, True, True, True, False, False]
 
 
+def test_oracle_variants_turn_about_world_z():
+    from quadwbg_ms.eval.pickup_oracle import _oracle_targets, oracle_variants
+
+    targets = dict(_oracle_targets(torch.tensor([2.0, 1.0, 0.87], dtype=DT), torch.tensor([0.0, 1.0, 0.5]), 0.12))
+    top = oracle_variants("top_centre", targets["top_centre"])
+    side = oracle_variants("side_centre", targets["side_centre"])
+    assert top.shape == (4, 4, 4) and side.shape == (5, 4, 4)
+    for v, ref in ((top, targets["top_centre"]), (side, targets["side_centre"])):
+        assert torch.allclose(v[:, :3, 3], ref[:3, 3].expand(len(v), 3))  # same TCP point
+        assert torch.allclose(v[:, 2, 0], ref[2, 0].expand(len(v)))  # approach keeps its elevation
+        assert torch.allclose(v[:, :3, :3] @ v[:, :3, :3].transpose(1, 2), torch.eye(3, dtype=DT).expand(len(v), 3, 3))
+    assert len({round(float(a), 3) for a in torch.atan2(top[:, 1, 1], top[:, 0, 1])}) == 4  # distinct hand yaws
+
+
+def test_oracle_summary_reports_both_success_rules(tmp_path):
+    """Per category and height: the rate under each task rule; a log line without ``outcome_<rule>``
+    (before the rules) counts as ``tcp_distance`` only."""
+    import json
+
+    from quadwbg_ms.eval.pickup_oracle import PickupOracleConfig, summarise
+
+    recs = [dict(outcome="slipped", outcome_tcp_distance="slipped", outcome_grasped="success"),
+            dict(outcome="success", outcome_tcp_distance="success", outcome_grasped="success"),
+            dict(outcome="missed", outcome_tcp_distance="missed", outcome_grasped="missed"),
+            dict(outcome="success")]
+    done = {("Drill", 0.0, k): r for k, r in enumerate(recs)}
+    doc = summarise(tmp_path, PickupOracleConfig(), done, ("Drill",), (0.0,), 4, 100)
+    cell = doc["per_category"]["Drill"]["0.00"]
+    assert cell["success_rate"] == 0.5
+    assert cell["success_rate_by_rule"] == {"tcp_distance": 0.5, "grasped": 0.5}
+    assert cell["failures_by_rule"]["tcp_distance"]["slipped"] == 1
+    assert cell["failures_by_rule"]["grasped"]["slipped"] == 0
+    assert doc["overall_success_rate_by_rule"]["grasped"] == 0.5
+    assert json.loads((tmp_path / "pickup_oracle.json").read_text())["success_rule"] == "tcp_distance"
+
+
 def test_oracle_targets_side_grasp_faces_away_from_the_robot():
     from quadwbg_ms.eval.pickup_oracle import _oracle_targets
 
@@ -204,6 +243,22 @@ def test_executor_retargets_to_body_motion(planner):
 
     _, _, tcp_close, _, _ = _run_executor(planner, g, base, lambda ex: torch.tensor([True]))
     assert torch.allclose(tcp_close[:3, 3], g[0, :3, 3], atol=5e-3)
+
+
+def test_integral_correction_removes_a_steady_sag(planner):
+    """Measured joints sag 0.02 rad below every command (gravity on the joint PD): with the integral
+    correction the TCP reaches the grasp on the way down; without it, it stays centimetres off."""
+    from quadwbg_ms.control.manipulation import ExecutorConfig
+
+    g = _grasp([0.55, 0.0, 0.40])[None]
+    sag = torch.full((1, 6), 0.02, dtype=DT)
+    errors = {}
+    for gain in (0.1, 0.0):
+        ex, _, tcp_close, _, _ = _run_executor(planner, g, lambda k: _base(), lambda ex: torch.tensor([True]),
+                                               sag=sag, config=ExecutorConfig(integral_gain=gain))
+        errors[gain] = float(torch.linalg.norm(tcp_close[:3, 3] - g[0, :3, 3]))
+        assert float(ex.bias.abs().max()) <= ExecutorConfig().max_bias_rad
+    assert errors[0.1] < 5e-3 < 0.01 < errors[0.0]
 
 
 def test_outcome_reports_missed_and_slipped(planner):

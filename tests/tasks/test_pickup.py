@@ -124,6 +124,28 @@ def test_support_heights_and_success_logic(make_env):
         info = u.evaluate()
         assert bool(info["lifted"][0])
         assert bool(info["success"][0]) == (step >= 2)
+        # the "grasped" rule needs both finger pads on the object: the open gripper around it is not
+        assert bool(info["success_tcp_distance"][0]) == (step >= 2)
+        assert not bool(info["is_grasped"][0]) and not bool(info["success_grasped"][0])
+
+
+def test_grasped_success_rule(make_env):
+    """success_rule="grasped": lifted with both pads pressing counts, whatever the TCP's distance to the
+    centre; the rest height can be taken again once the object has settled."""
+    env = make_env(obs_mode="state", object_id="cube_box", support_height=0.0, hold_steps=2, success_rule="grasped",
+                   tcp_distance_m=0.01)
+    env.reset(seed=1)
+    u = env.unwrapped
+    u.object_rest_z[:] = 0.0
+    u.record_rest_height()
+    assert torch.allclose(u.object_rest_z, u.object.pose.p[:, 2])
+    u.object_rest_z[:] = float(u.object.pose.p[0, 2]) - 0.5  # as if lifted 0.5 m
+    u.agent.is_grasping = lambda obj, min_force_n=0.5: torch.ones(u.num_envs, dtype=torch.bool)
+    for step in range(3):
+        u._elapsed_steps += 1
+        info = u.evaluate()
+        assert bool(info["lifted"][0]) and not bool(info["success_tcp_distance"][0])
+        assert bool(info["success"][0]) == bool(info["success_grasped"][0]) == (step >= 1)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -134,6 +156,7 @@ def test_support_heights_and_success_logic(make_env):
     (dict(object_category="Ball", transparent=True), "transparent"),
     (dict(camera_resolution="100x100"), "resolution"),
     (dict(lift_height_m=0.0), "lift_height_m"),
+    (dict(success_rule="touched"), "success_rule"),
 ])
 def test_bad_arguments_raise_value_error(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -78,6 +78,17 @@ class ExecutorConfig:
     """Lift speed (m/s)."""
     hold_steps: int = 40
     """Steps held at the top."""
+    integral_gain: float = 0.1
+    """Joint-space integral correction per step (fraction of the joint error ``command - measured``
+    added to a per-joint bias sent on top of the command): the arm's joint PD runs with gravity on and
+    sagged 0.01-0.03 rad (1-3 cm at the TCP), so a finger hit the side of a can on the way down. Integrated
+    while descending, lifting and holding; kept while closing (the fingers push the object), reset at the
+    start; 0 turns it off."""
+    max_bias_rad: float = 0.08
+    """Largest integral bias per joint (rad)."""
+    windup_rad: float = 0.04
+    """A joint integrates only while its error is below this (rad): larger errors are a blocked arm (a
+    fingertip pressing on a cup's rim), not sag, and winding up on them threw the hand off."""
     open_m: float = spec.GRIPPER.max_opening_m / 2
     """Finger target while open (half opening, m)."""
     ik: IKConfig = field(default_factory=lambda: IKConfig(max_iters=8, pos_tol_m=2e-3, rot_tol_rad=2e-2))
@@ -103,6 +114,8 @@ class GraspExecutor:
         self.grasp_world = torch.eye(4, dtype=dt).repeat(n, 1, 1)
         self.q_cmd = torch.zeros(n, 6, dtype=dt)
         self.q_goal = torch.zeros(n, 6, dtype=dt)
+        self.bias = torch.zeros(n, 6, dtype=dt)
+        """Integral correction sent on top of ``q_cmd`` (see :attr:`ExecutorConfig.integral_gain`)."""
         self.progress = torch.zeros(n, dtype=dt)
         """Stage progress: steps (approach, close, hold) or metres (descend, lift)."""
         self.steps_in_stage = torch.zeros(n, dtype=torch.long)
@@ -138,6 +151,7 @@ class GraspExecutor:
         self.grasp_world[mask] = grasp_world[mask].to(dt)
         self.q_cmd[mask] = q_now[mask].to(dt)
         self.q_goal[mask] = q_pre[mask].to(dt)
+        self.bias[mask] = 0.0
         self._enter(mask, Stage.APPROACH)
         self.failure[mask] = int(GraspFailure.NONE)
         self.held_after_close[mask] = False
@@ -197,6 +211,12 @@ class GraspExecutor:
         st = self.stage
         self.steps_in_stage += act.long()
         if bool(act.any()):
+            # integral correction on the error of the command just executed
+            integ = act & ((st == int(Stage.DESCEND)) | (st == int(Stage.LIFT)) | (st == int(Stage.HOLD)))
+            if c.integral_gain > 0 and bool(integ.any()):
+                err = self.q_cmd[integ] - q_measured[integ]
+                err = torch.where(err.abs() < c.windup_rad, err, torch.zeros_like(err))
+                self.bias[integ] = (self.bias[integ] + c.integral_gain * err).clamp(-c.max_bias_rad, c.max_bias_rad)
             target = self._targets(base_world)
             solved = torch.zeros_like(act)
             goal = self.q_goal.clone()
@@ -227,7 +247,10 @@ class GraspExecutor:
             self.fail(hit, GraspFailure.COLLISION)
         fingers = torch.where(self.stage >= int(Stage.CLOSE), 0.0, c.open_m).to(torch.float32)
         fingers[self.stage == int(Stage.IDLE)] = c.open_m
-        return self.q_cmd.clone(), fingers
+        out = self.q_cmd.clone()
+        running = self.active
+        out[running] = out[running] + self.bias[running]
+        return out, fingers
 
     def _on_lift_path(self, mask: torch.Tensor) -> torch.Tensor:
         """Joints on the lift path at each env's lift progress (linear in height). Shape: (M, 6)."""
