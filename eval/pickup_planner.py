@@ -12,9 +12,11 @@ lag/noise fitted to the model-based legged controller, see ``quadwbg_ms.control.
    with the **detected** grasp as target (best grasp; before the first grasp, a top-down pose at
    the tracked target's centroid), outputs the 5D command; the arm's look-at controller keeps the
    camera on the target centroid; a new frame is rendered and tracked, and grasps are detected
-   once the target is within ``detect_within_m`` of the camera; a target the tracker loses is
-   re-acquired where its last tracked cloud is expected after the robot's own (known) motion
-   (:meth:`Perception.reacquire`). The observation's arm joints are
+   once the target is within ``detect_within_m`` of the camera; the look-at feeds the body's own
+   (odometry) motion forward; a target the tracker loses is re-acquired where it stands: the
+   pixels whose stereo depth falls into a cylinder around the first frame's target cloud, completed
+   by GrabCut (the last tracked cloud's hull, moved by the robot's known motion, when there is no
+   depth on it). The observation's arm joints are
    the ready pose's: the shipped planners were trained (on the twin) with the arm held there, and
    the look-at arm poses are outside what they saw (measured: the GORM planner walks away).
    Frames are rendered and tracked ``frames_per_high_level_step`` times per step;
@@ -73,9 +75,29 @@ class PickupPlannerConfig(PickupOracleConfig):
     lost_after_frames: int = 15
     """High-level steps in a row with an empty tracked mask before the trial ends as ``lost_target``."""
     max_reacquisitions: int = 10
-    """Times per trial the lost target may be re-acquired at its expected place (0: a loss is final)."""
+    """Times per trial the lost target may be re-acquired at its expected place (0: a loss is final);
+    attempts that find nothing (the target not in view) do not count."""
+    look_at_feedforward: bool = True
+    """Feed the body's own motion forward into the look-at controller (False: feedback only)."""
+    reacquire_from: str = "cylinder"
+    """Where a lost target is searched: ``cylinder`` (around the first frame's cloud, see
+    ``PlannerTrialRunner._reacquire``) or ``hull`` (the last tracked cloud's projected hull, every
+    attempt counted: the rule before, kept as an ablation)."""
+    reacquire_margin_m: float = 0.03
+    """Margin of the cylinder around the first frame's target cloud in which a lost target is searched (m)."""
+    reacquire_above_support_m: float = 0.015
+    """Re-acquired pixels lie this far above the lowest point of that cloud (drops the support) (m)."""
+    reacquire_min_px: int = 8
+    """Fewest in-cylinder pixels for a re-acquisition from depth (fewer: the last cloud's hull)."""
     video_trials: int = 1
     """Trials (per planner and category, first height only) recorded to ``DIR/videos/*.mp4``."""
+    trace: bool = False
+    """Diagnosis: log every perceived frame in the trial record (``record["trace"]``: tracker state,
+    mask area, lost reason, the true object's pixels and IoU, camera-to-object distance, look-at
+    errors). The ground truth is read for this log only, never fed to the perception."""
+    trace_frames_dir: str | None = None
+    """Diagnosis: with ``trace``, write each perceived frame (RGB in the depth view, tracked mask
+    green, true mask red) to ``DIR/<planner>_<object>_h<height>_s<seed>/``."""
 
 
 def top_down_target(centre_world: torch.Tensor, base_world: torch.Tensor) -> torch.Tensor:
@@ -118,34 +140,205 @@ class PlannerTrialRunner(OracleTrialRunner):
         if self._video is not None:
             self._video.step()
 
-    def _perceive(self, u, obs, base) -> None:
+    def _perceive(self, u, obs, base) -> str:
         """Track the target into the new frame; after a loss, re-acquire it where the last tracked cloud
-        is expected (moved by the known body and arm motion; at most ``max_reacquisitions`` times)."""
+        is expected (moved by the known body and arm motion; at most ``max_reacquisitions`` times).
+
+        Returns what happened (for the trace): ``tracked``, ``no_depth``, ``lost: ...``,
+        ``reacquired``, ``reacquire_failed: ...`` or ``not_tracking``."""
         from quadwbg_ms.perception import EmptyCloudError, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs
 
+        self._last_frame, status = None, "tracked"
         try:
             frame = frame_from_obs(obs, world_from_base=base[0].numpy())
+            self._last_frame = frame
             if self._video is not None:
                 self._video.set_wrist(frame.rgb)
             if self.perception.initialised:
                 self.perception.step(frame)
             elif self._target_world_pts is not None and self.reacquisitions < self.cfg.max_reacquisitions:
-                self.reacquisitions += 1
-                cam_from_world = np.linalg.inv(base[0].numpy() @ frame.T_base_from_cam)
-                pts = self._target_world_pts @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
-                self.perception.reacquire(frame, pts)
+                status = "reacquired"
+                if self.cfg.reacquire_from == "hull":  # the earlier rule (an ablation): every attempt counts
+                    self.reacquisitions += 1
+                    cam_from_world = np.linalg.inv(base[0].numpy() @ frame.T_base_from_cam)
+                    self.perception.reacquire(frame, self._target_world_pts @ cam_from_world[:3, :3].T
+                                              + cam_from_world[:3, 3])
+                else:
+                    self._reacquire(frame, base)
+                    self.reacquisitions += 1  # failed attempts (target not in view yet) do not count
             else:
                 self._fresh = self._tracked = False
-                return
+                return "not_tracking"
             self._remember(frame, base)
             self._tracked = True
         except EmptyCloudError as exc:  # the mask was tracked, but too little depth on it for grasps
             self._fresh, self._tracked = False, True
             logger.info("no grasps this frame: %s", exc)
+            status = "no_depth"
         except PerceptionError as exc:
             self._fresh, self._tracked = False, False
             logger.info("perception step failed: %s", exc)
+            status = f"{'reacquire_failed' if status == 'reacquired' else 'lost'}: {exc}"
+        return status
+
+    def _look_at(self, u, target_world: torch.Tensor | None) -> None:
+        """One look-at step on a world point, with the body's own motion fed forward: the point's
+        velocity relative to the body is the change of its body-frame position over the last control
+        step at the same world point (odometry; see :meth:`LookAtTracker.step`)."""
+        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        prev, self._look_base = self._look_base, base
+        if target_world is None:
+            return
+
+        def in_body(pose):
+            inv = torch.linalg.inv(pose)
+            return (inv[:, :3, :3] @ target_world[None, :, None])[:, :, 0] + inv[:, :3, 3]
+
+        tgt = in_body(base)
+        vel = None
+        if self.cfg.look_at_feedforward and prev is not None:
+            vel = (tgt - in_body(prev)) / self.tracker.config.control_dt_s
+        self.q_cmd = self.tracker.step(self.q_cmd, tgt, vel).qpos
+
+    def _reacquire(self, frame, base) -> None:
+        """Restart the tracker on the lost target. The target stands still until it is grasped, so its
+        place in the world is known from the first (annotated) frame's cloud: a vertical cylinder
+        around it (``_anchor``). The pixels whose stereo depth back-projects into that cylinder, above
+        its bottom (the support), are the new annotation; without enough of them (no depth on the
+        target, e.g. transparent) the convex hull of the last tracked cloud, moved by the robot's known
+        motion, is used (:meth:`Perception.reacquire`).
+
+        Raises:
+            PerceptionError: the target is not in view (nothing re-acquired).
+        """
+        import cv2
+
+        from quadwbg_ms.perception import Annotation, PerceptionError, TargetOutOfViewError, backproject_depth
+
+        c = self.cfg
+        world_from_cam = base[0].numpy() @ frame.T_base_from_cam
+        cam_from_world = np.linalg.inv(world_from_cam)
+        if self._anchor is None:
+            self.perception.reacquire(frame, self._target_world_pts @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
+            return
+        centre, radius, z_lo, z_hi = self._anchor
+        depth = self.perception.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
+        h, w = depth.shape
+        # the cylinder's image region: project its rim
+        ang = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+        rim = np.stack(np.broadcast_arrays(centre[0] + radius * np.cos(ang)[:, None],
+                                           centre[1] + radius * np.sin(ang)[:, None],
+                                           np.array([[z_lo, z_hi]])), -1).reshape(-1, 3)
+        rim_cam = rim @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+        region = np.zeros((h, w), np.uint8)
+        if (rim_cam[:, 2] > 0.05).all():
+            uv = (frame.K_ir @ (rim_cam / rim_cam[:, 2:3]).T).T[:, :2]
+            cv2.fillConvexPoly(region, cv2.convexHull(np.round(np.clip(uv, -w, 2 * w)).astype(np.int32)), 1)
+        mask = np.zeros((h, w), bool)
+        if region.any():
+            vs, us = np.nonzero(region.astype(bool) & (depth > 0))
+            pts = backproject_depth(depth, frame.K_ir, region.astype(bool))
+            world = pts @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
+            inside = ((np.linalg.norm(world[:, :2] - centre[:2], axis=1) <= radius)
+                      & (world[:, 2] >= z_lo + c.reacquire_above_support_m) & (world[:, 2] <= z_hi))
+            mask[vs[inside], us[inside]] = True
+            mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+        if int(mask.sum()) >= c.reacquire_min_px:
+            # the in-cylinder pixels miss the target's depth holes and its bottom: GrabCut in their box
+            # grown by half its size completes the mask, kept when it stays within the cylinder's image
+            # region and keeps most of the in-cylinder pixels (else the in-cylinder pixels themselves)
+            vs, us = np.nonzero(mask)
+            pu, pv = max(2, (us.max() - us.min()) // 2), max(2, (vs.max() - vs.min()) // 2)
+            box = (max(us.min() - pu, 0), max(vs.min() - pv, 0), min(us.max() + pu, w - 1),
+                   min(vs.max() + pv, h - 1))
+            config, self.perception.config = self.perception.config, self._detect_off  # masks only here
+            try:
+                grown, _ = self.perception.reset(frame, Annotation.from_box(box, view="depth"))
+                grown = grown.astype(bool)
+                ok = ((grown & ~region.astype(bool)).sum() <= 0.2 * grown.sum()
+                      and (grown & mask).sum() >= 0.7 * mask.sum())
+            except PerceptionError:
+                ok = False
+            try:
+                if not ok:
+                    self.perception.reset(frame, Annotation.from_mask(mask, view="depth"))
+            finally:
+                self.perception.config = config
+            return
+        if not region.any():
+            raise TargetOutOfViewError("the expected target is out of view")
+        pts = self._target_world_pts @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+        self.perception.reacquire(frame, pts)
+
+    def _set_anchor(self, frame, base) -> None:
+        """The target's place in the world from the first frame's tracked cloud (see :meth:`_reacquire`)."""
+        pts = self._target_world_pts
+        if pts is None or len(pts) < 3:
+            self._anchor = None
+            return
+        centre = np.median(pts, axis=0)
+        spread = float(np.percentile(np.linalg.norm(pts[:, :2] - centre[:2], axis=1), 95))
+        radius = float(np.clip(spread, 0.03, 0.15)) + self.cfg.reacquire_margin_m
+        z_lo, z_hi = np.percentile(pts[:, 2], [2, 98])
+        self._anchor = (centre, radius, float(z_lo) - 0.01, float(z_hi) + self.cfg.reacquire_margin_m)
+
+    def _trace_frame(self, u, obs, base, status: str, step: int, sub: int, target_centre) -> None:
+        """Diagnosis only: one trace entry of the frame just perceived (ground truth read here, not
+        given to the perception); with ``trace_frames_dir`` the frame is written as a PNG."""
+        from quadwbg_ms.perception import mask_iou
+        from quadwbg_ms.perception_io import target_mask
+
+        frame = self._last_frame
+        if frame is None:
+            return
+        true = target_mask(obs, self._actor_id, "depth")
+        tracked = status in ("tracked", "reacquired", "no_depth")  # the tracker holds this frame's mask
+        mask = self.perception.tracker.mask if tracked else None
+        mask = np.zeros_like(true) if mask is None else mask.astype(bool)
+        world_from_cam = base[0].numpy() @ frame.T_base_from_cam
+        centre = u.object_centre().cpu()[0].numpy().astype(np.float64)
+        rel = np.linalg.inv(world_from_cam) @ np.append(centre, 1.0)
+        axis = world_from_cam[:3, 2]
+
+        def angle_to(point) -> float:
+            d = np.asarray(point, dtype=np.float64) - world_from_cam[:3, 3]
+            return float(np.arccos(np.clip(axis @ d / max(np.linalg.norm(d), 1e-9), -1.0, 1.0)))
+
+        h, w = true.shape
+        uv = (frame.K_ir @ (rel[:3] / max(rel[2], 1e-6)))[:2] if rel[2] > 0 else np.array([-1.0, -1.0])
+        entry = dict(step=step, sub=sub, status=status, mask_px=int(mask.sum()), true_px=int(true.sum()),
+                     iou=round(float(mask_iou(mask, true)), 3) if true.any() or mask.any() else 0.0,
+                     centre_in_image=bool(rel[2] > 0 and 0 <= uv[0] < w and 0 <= uv[1] < h),
+                     centre_uv=[round(float(x), 1) for x in uv],
+                     cam_to_object_m=round(float(np.linalg.norm(rel[:3])), 3),
+                     look_err_true_rad=round(angle_to(centre), 3),
+                     command=[round(float(x), 3) for x in self._command.reshape(-1)],
+                     base_xyz=[round(float(x), 3) for x in base[0, :3, 3]])
+        if target_centre is not None:
+            entry["look_err_cmd_rad"] = round(angle_to(target_centre.numpy()), 3)
+            entry["target_err_m"] = round(float(np.linalg.norm(target_centre.numpy() - centre)), 3)
+        if tracked and mask.any() and true.any():
+            vs, us = np.nonzero(mask)
+            vt, ut = np.nonzero(true)
+            entry["mask_centroid_err_px"] = round(float(np.hypot(us.mean() - ut.mean(), vs.mean() - vt.mean())), 1)
+            entry["mask_outside_true_px"] = int((mask & ~true).sum())
+        self._trace.append(entry)
+        if self.cfg.trace_frames_dir:
+            import cv2
+
+            def tint(img, m, colour):
+                img[m] = (0.5 * img[m] + colour).astype(np.uint8)
+                return img
+
+            # left: IR-left, true mask blue, tracked mask green; right: the raw RGB, its own true mask blue
+            ir = tint(tint(np.repeat(frame.ir_left[..., None], 3, -1), true, [0, 0, 127]), mask, [0, 127, 0])
+            raw = tint(frame.rgb.copy(), target_mask(obs, self._actor_id, "rgb"), [0, 0, 127])
+            rgb = np.hstack([ir, cv2.resize(raw, ir.shape[1::-1])])
+            cv2.putText(rgb, f"{step}.{sub} {status[:60]}", (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
+                        (255, 255, 255), 1)
+            self._trace_dir.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(self._trace_dir / f"{step:03d}_{sub}.png"), rgb[..., ::-1])
 
     def _remember(self, frame, base: torch.Tensor) -> None:
         super()._remember(frame, base)
@@ -170,6 +363,7 @@ class PlannerTrialRunner(OracleTrialRunner):
 
     def _run_trial(self, env, seed: int, height_m: float) -> dict:
         self._target_world_pts, self.reacquisitions, self._tracked = None, 0, True
+        self._trace, self._last_frame, self._anchor, self._look_base = [], None, None, None
         from quadwbg_ms.control.manipulation import GraspFailure, with_floor
         from quadwbg_ms.perception import Annotation, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs, target_mask
@@ -187,7 +381,9 @@ class PlannerTrialRunner(OracleTrialRunner):
         joint_idx = u.agent.joint_indices(list(spec.LEG_JOINT_NAMES) + list(spec.ARM_JOINT_NAMES))
         open_m = spec.GRIPPER.max_opening_m / 2
         ready_arm = torch.as_tensor(spec.ARM_READY_QPOS, dtype=torch.float32)
-        actor_id = int(u.object._objs[0].per_scene_id)
+        actor_id = self._actor_id = int(u.object._objs[0].per_scene_id)
+        self._trace_dir = Path(c.trace_frames_dir or ".") / (
+            f"{self.planner_name}_{record['object']}_h{height_m:.2f}_s{seed}")
         # the camera starts on the object (the operator's annotation view)
         base = _pose_from_raw(u.base_pose.raw_pose.cpu())
         centre = u.object_centre().cpu().to(DT)
@@ -209,6 +405,7 @@ class PlannerTrialRunner(OracleTrialRunner):
             frame = frame_from_obs(obs, world_from_base=base[0].numpy())
             self.perception.reset(frame, Annotation.from_mask(target_mask(obs, actor_id, "rgb")))
             self._remember(frame, base)
+            self._set_anchor(frame, base)
             if self._video is not None:
                 self._video.set_wrist(frame.rgb)
         except PerceptionError as exc:
@@ -257,13 +454,17 @@ class PlannerTrialRunner(OracleTrialRunner):
                     near = target_centre is not None and float(
                         (target_centre - base[0, :3, 3]).norm()) < c.detect_within_m + 0.6  # camera ~0.6 m ahead
                     self.perception.config = self._detect_on if near and j == 7 else self._detect_off
-                    self._perceive(u, obs, base)
+                    status = self._perceive(u, obs, base)
+                    if c.trace:
+                        self._trace_frame(u, obs, base, status, steps_run, j, target_centre)
                     if self._fresh and j < 7:
                         _, centre_now, _ = self._grasps_world()
                         target_centre = centre_now if centre_now is not None else target_centre
             env_steps += 8
         record.update(high_level_steps=steps_run, detected_steps=detected_steps, reacquisitions=self.reacquisitions,
                       final_distance_m=float((u.object_centre().cpu()[0].to(DT) - base[0, :3, 3]).norm()))
+        if c.trace:
+            record["trace"] = self._trace
         self.perception.config = self._detect_on
         if lost >= c.lost_after_frames:
             return dict(record, outcome="lost_target", seconds=time.perf_counter() - t0)
@@ -350,6 +551,8 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
     categories = validate_pickup_args(trials_per_object, categories, heights)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if cfg.reacquire_from not in ("cylinder", "hull"):
+        raise ValueError(f"reacquire_from must be 'cylinder' or 'hull', got {cfg.reacquire_from!r}")
     checkpoints = Path(checkpoints_dir) if checkpoints_dir else assets_dir() / "checkpoints"
     for p in planners:
         if p not in PLANNERS:

@@ -99,3 +99,31 @@ def test_target_stays_in_view_and_camera_in_sphere_over_scripted_body_motion(tra
 
 def test_config_is_typed_dataclass():
     assert TrackingConfig().max_camera_speed_m_s > 0
+
+
+def test_feedforward_of_the_body_motion_keeps_the_pointing_error_small(tracker):
+    """A body yawing at up to 1.2 rad/s (the planner's turns): with the target's velocity relative to the
+    body fed forward (a causal finite difference, as the pick-up evaluation does), the optical axis
+    lags the target far less than with the feedback alone (capped at 1 rad/s)."""
+    dt = tracker.config.control_dt_s
+    target_world = torch.tensor([[1.3, 0.2, 0.05]], dtype=torch.float64)
+
+    def in_body(t):
+        pose = make_pose(rot_z(torch.tensor([0.6 * math.sin(2.0 * t)], dtype=torch.float64)),
+                         torch.tensor([[0.3 * t, 0.0, 0.54]], dtype=torch.float64))
+        return (invert_pose(pose) @ torch.cat([target_world, torch.ones(1, 1, dtype=torch.float64)], 1)[
+            :, :, None])[:, :3, 0]
+
+    errors = {}
+    for ff in (False, True):
+        q = tracker.converge(_ready(1), in_body(0.0), steps=400).qpos
+        errs = []
+        for k in range(1, 150):  # 3 s
+            tgt = in_body(k * dt)
+            vel = (tgt - in_body((k - 1) * dt)) / dt if ff else None
+            state = tracker.step(q, tgt, vel)
+            q = state.qpos
+            errs.append(float(state.pointing_error_rad[0]))
+        errors[ff] = torch.tensor(errs[25:])  # after the first swing's onset
+    assert float(errors[True].mean()) < 0.5 * float(errors[False].mean()), errors
+    assert float(errors[True].max()) < 0.1

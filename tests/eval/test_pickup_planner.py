@@ -20,15 +20,23 @@ def test_top_down_target_is_a_rotation_pointing_down():
 
 
 def test_short_episode_records_an_outcome_and_resumes(tmp_path):
-    """One GORM-planner Ball trial cut to 12 high-level steps: a recorded outcome, the JSON, and a rerun
-    that runs nothing new."""
-    cfg = PickupPlannerConfig(high_level_steps=12)
+    """One GORM-planner Ball trial cut to 12 high-level steps: a recorded outcome, the JSON, the per-frame
+    trace (with its frame images), and a rerun that runs nothing new."""
+    cfg = PickupPlannerConfig(high_level_steps=12, trace=True, trace_frames_dir=str(tmp_path / "frames"))
     doc = run(tmp_path, 1, planners=("gorm",), categories=("Ball",), heights=(0.0,), config=cfg)
     lines = (tmp_path / "pickup_trials.jsonl").read_text().splitlines()
     assert len(lines) == 1
     record = json.loads(lines[0])
     assert record["outcome"] in ("success",) + REASONS
     assert record["planner"] == "gorm" and record["high_level_steps"] <= 12
+    trace = record["trace"]
+    n = record["high_level_steps"]
+    assert 2 * (n - 1) <= len(trace) <= 2 * n  # two frames per high-level step (none after the switch)
+    first = trace[0]
+    assert first["status"] == "tracked" and first["true_px"] > 0 and 0.0 < first["iou"] <= 1.0
+    assert first["centre_in_image"] and 1.0 < first["cam_to_object_m"] < 4.0
+    assert 0.0 <= first["look_err_true_rad"] < 0.5
+    assert len(list((tmp_path / "frames").rglob("*.png"))) == len(trace)
     assert doc["per_planner"]["gorm"]["Ball"]["trials"] == 1
     assert json.loads((tmp_path / "pickup.json").read_text())["settings"]["planners"] == ["gorm"]
     run(tmp_path, 1, planners=("gorm",), categories=("Ball",), heights=(0.0,), config=cfg)
@@ -40,6 +48,8 @@ def test_bad_input(tmp_path):
         run(tmp_path, 1, planners=("nope",))
     with pytest.raises(ValueError, match="workers"):
         run(tmp_path, 1, workers=0)
+    with pytest.raises(ValueError, match="reacquire_from"):
+        run(tmp_path, 1, config=PickupPlannerConfig(reacquire_from="nope"))
 
 
 @pytest.mark.slow

@@ -62,6 +62,10 @@ class TrackingConfig:
     """Joints closer than this to a limit are pushed away from it in the task's null space (rad)."""
     limit_avoidance_gain_per_s: float = 3.0
     """Gain of that push (1/s)."""
+    max_feedforward_rad_s: float = 2.0
+    """Largest feed-forward turn rate of the optical axis (rad/s) that follows the target's motion
+    relative to the body when the body's twist is given (:meth:`LookAtTracker.step`); it comes on
+    top of ``max_camera_angular_speed_rad_s``, which bounds the feedback only."""
 
 
 @dataclass
@@ -113,10 +117,16 @@ class LookAtTracker:
         """Camera pose in the body frame. Shape: (N, 6) -> (N, 4, 4)."""
         return self.chain.fk(q.to(self.chain.placements.dtype), self.frame)
 
-    def desired_twist(self, cam: torch.Tensor, target_m: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def desired_twist(self, cam: torch.Tensor, target_m: torch.Tensor,
+                      target_velocity_m_s: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
         """Speed-limited camera twist ``[v; w]`` (body axes) and the errors it acts on.
 
-        Shape: (N, 4, 4), (N, 3) -> (N, 6), (N,) pointing error rad, (N,) sphere distance m.
+        ``target_velocity_m_s`` (body frame): the target's velocity relative to the body (from the
+        body's own motion); the optical axis then also turns with the target's direction,
+        ``w_ff = d x t_dot / |t - p|`` (at most ``max_feedforward_rad_s``), so a turning or pitching
+        body does not leave the camera behind.
+
+        Shape: (N, 4, 4), (N, 3), (N, 3) -> (N, 6), (N,) pointing error rad, (N,) sphere distance m.
         """
         c = self.config
         p, x_c, y_c, z_c = cam[:, :3, 3], cam[:, :3, 0], cam[:, :3, 1], cam[:, :3, 2]
@@ -135,9 +145,15 @@ class LookAtTracker:
         w = w - c.roll_gain_per_s * roll * x_c
         v = v * (c.max_camera_speed_m_s / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
         w = w * (c.max_camera_angular_speed_rad_s / w.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
+        if target_velocity_m_s is not None:
+            rng = (target_m - p).norm(dim=-1, keepdim=True).clamp_min(1e-3)
+            w_ff = torch.linalg.cross(d, target_velocity_m_s.to(d.dtype), dim=-1) / rng
+            w_ff = w_ff * (c.max_feedforward_rad_s / w_ff.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
+            w = w + w_ff
         return torch.cat([v, w], -1), angle.squeeze(-1), (dist.squeeze(-1) - self.sphere_radius_m)
 
-    def step(self, q: torch.Tensor, target_body_m: torch.Tensor) -> TrackingState:
+    def step(self, q: torch.Tensor, target_body_m: torch.Tensor,
+             target_velocity_m_s: torch.Tensor | None = None) -> TrackingState:
         """One control step towards looking at ``target_body_m`` from inside the sphere.
 
         The primary task has 5 rows (camera position, and the two angular rates that turn the
@@ -148,6 +164,9 @@ class LookAtTracker:
         Args:
             q: current arm joint targets (or measured positions). Shape: (N, 6).
             target_body_m: target point in the body frame. Shape: (N, 3).
+            target_velocity_m_s: optional velocity of the target relative to the body, body frame
+                (for a target standing in the world: ``-(v_body + w_body x t)``): feed-forward
+                of the pointing (see :meth:`desired_twist`). Shape: (N, 3).
 
         Returns:
             The new joint targets and the errors before the step.
@@ -158,7 +177,7 @@ class LookAtTracker:
         target = target_body_m.to(dtype)
         jp = self.chain.joint_poses(q)
         cam = self.chain.frame_pose(jp, self.frame)
-        twist, angle, sphere_dist = self.desired_twist(cam, target)
+        twist, angle, sphere_dist = self.desired_twist(cam, target, target_velocity_m_s)
         jac = self.chain.jacobian(jp, cam)  # (N, 6, 6)
         x_c, y_c, z_c = cam[:, :3, 0], cam[:, :3, 1], cam[:, :3, 2]
         # primary rows: linear velocity, angular velocity about y_c and z_c (pointing)
