@@ -31,13 +31,12 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import torch
 
 from quadwbg_ms.reach.rm import ReachabilityMap
 from quadwbg_ms.reach.so3 import invert_pose, make_pose, matrix_to_quaternion, quaternion_to_matrix, rot_y, rot_z
-from quadwbg_ms.reach.supports import BodySpheres, SupportBoxes, spheres_hit_boxes
+from quadwbg_ms.reach.supports import SupportBoxes, default_body_spheres, spheres_hit_boxes
 from quadwbg_ms.robot import spec
 
 logger = logging.getLogger(__name__)
@@ -198,7 +197,7 @@ def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBox
     p_b = target[:, None, :3, 3] - (rot_b @ p_o[..., None]).squeeze(-1)
     base = make_pose(rot_b, p_b)
     # 1. locomotion range: height, trunk above the ground (roll = 0 and pitch by construction)
-    body = _body_spheres()
+    body = default_body_spheres()
     lo_h, hi_h = config.height_range_m
     ok = (cnt > 0) & (p_b[..., 2] >= lo_h) & (p_b[..., 2] <= hi_h)
     ok &= body.trunk_min_z(base) >= config.ground_clearance_m
@@ -225,9 +224,3 @@ def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBox
     local = invert_pose(make_pose(rot_o[rows, pick], p_o[rows, pick]))  # T_target^-1 T_base
     return (local[..., :3, 3], matrix_to_quaternion(local[..., :3, :3]), reach[rows, pick],
             num_valid.clamp(max=k))
-
-
-@lru_cache(maxsize=1)
-def _body_spheres() -> BodySpheres:
-    """One :class:`BodySpheres` per process (reads the URDF once)."""
-    return BodySpheres()

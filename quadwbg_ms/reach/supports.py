@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -116,6 +117,12 @@ class BodySpheres:
         corners = signs * self.trunk_half_m.to(base_pose) + self.trunk_origin[:3, 3].to(base_pose)
         z = (base_pose[..., None, 2, :3] * corners).sum(-1) + base_pose[..., None, 2, 3]
         return z.min(-1).values
+
+
+@lru_cache(maxsize=1)
+def default_body_spheres() -> BodySpheres:
+    """One default :class:`BodySpheres` per process (reads the URDF once)."""
+    return BodySpheres()
 
 
 def spheres_hit_boxes(centres: torch.Tensor, radii: torch.Tensor, boxes: SupportBoxes,

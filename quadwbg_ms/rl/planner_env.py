@@ -29,7 +29,7 @@ from typing import Literal
 import torch
 
 from quadwbg_ms.reach import GORM, GORMConfig, ReachabilityMap, SupportBoxes
-from quadwbg_ms.reach.supports import BodySpheres
+from quadwbg_ms.reach.supports import default_body_spheres
 from quadwbg_ms.rl import planner_rewards as terms
 from quadwbg_ms.rl.grasp_targets import SUPPORT_HEIGHTS_M, GraspAnnotationConfig, PlannerScene, sample_scenes
 from quadwbg_ms.rl.planner_obs import OBS_DIM, planner_observation, target_in_body
@@ -154,7 +154,7 @@ class PlannerTwinEnv:
                     100 * float((self.pool_gorm.num_valid > 0).float().mean()))
         self.twin = Base5DTwin(e, config.twin)
         self.pool_supports = self.pool.supports()
-        self.body_spheres = BodySpheres()
+        self.body_spheres = default_body_spheres()
         self.tcp_in_body = ready_tcp_in_body()
         self.pool_idx = torch.zeros(e, dtype=torch.long)
         self.gorm = self._gorm_rows(self.pool_idx)
