@@ -264,9 +264,11 @@ class AntipodalGraspDetector:
         if len(t) == 0:
             return GraspGroup()
         free = self._collision_free(obj, scene, R, t, width)
-        if c.mirror_unseen_back and free.any():
-            with_back = free & self._collision_free(_mirror_unseen_back(obj, vp), np.zeros((0, 3)), R, t, width)
-            free = with_back if with_back.any() else free
+        if c.mirror_unseen_back and free.any():  # checked on the free candidates only (each stands alone)
+            idx = np.flatnonzero(free)
+            back = self._collision_free(_mirror_unseen_back(obj, vp), np.zeros((0, 3)), R[idx], t[idx], width[idx])
+            if back.any():  # dropped when it would block every grasp
+                free[idx[~back]] = False
         n = int(free.sum())
         if n == 0:
             logger.debug("all %d grasp candidates collide", len(t))

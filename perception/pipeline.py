@@ -32,7 +32,7 @@ from .silhouette import (
     inside_silhouette_solid,
     looks_see_through,
     silhouette_height,
-    silhouette_solid,
+    solid_from_profile,
     support_height,
 )
 from .stereo import StereoConfig, StereoDepth
@@ -290,7 +290,7 @@ class Perception:
             return obj
         profile = silhouette_height(mask, K, up, h_support, sc)
         if profile is not None and looks_see_through(obj, profile["top"], up, h_support, sc):
-            solid = silhouette_solid(mask, K, up, h_support, sc)
+            solid = solid_from_profile(profile, sc)
             if len(solid) >= self.config.min_cloud_points:
                 logger.info("the target looks see-through: grasping its silhouette solid (%d points)", len(solid))
                 self.last_see_through = True
@@ -300,7 +300,7 @@ class Perception:
             return obj
         rest = obj[~on_support]
         if profile is not None and len(rest) and inside_silhouette_solid(rest, profile, sc).mean() < sc.min_consistent:
-            solid = silhouette_solid(mask, K, up, h_support, sc)
+            solid = solid_from_profile(profile, sc)
             if len(solid) >= self.config.min_cloud_points:
                 logger.info("the target looks see-through (stereo points outside its silhouette solid)")
                 self.last_see_through = True

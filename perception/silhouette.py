@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["SilhouetteConfig", "support_height", "looks_see_through", "silhouette_height", "silhouette_solid",
-           "inside_silhouette_solid"]
+           "inside_silhouette_solid", "solid_from_profile"]
 
 
 @dataclass(frozen=True)
@@ -153,7 +153,12 @@ def silhouette_solid(mask: np.ndarray, K: np.ndarray, up: np.ndarray, h_support:
         Points, empty when no profile is found. Shape: (N, 3).
     """
     c = config or SilhouetteConfig()
-    prof = silhouette_height(mask, K, up, h_support, c)
+    return solid_from_profile(silhouette_height(mask, K, up, h_support, c), c)
+
+
+def solid_from_profile(prof: dict | None, config: SilhouetteConfig | None = None) -> np.ndarray:
+    """:func:`silhouette_solid` from a profile :func:`silhouette_height` already computed. Shape: (N, 3)."""
+    c = config or SilhouetteConfig()
     if prof is None or len(prof["radii"]) == 0:
         return np.zeros((0, 3))
     up, v, lateral = prof["up"], prof["v"], prof["lateral"]
