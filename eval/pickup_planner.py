@@ -161,9 +161,7 @@ class PlannerTrialRunner(OracleTrialRunner):
                 status = "reacquired"
                 if self.cfg.reacquire_from == "hull":  # the earlier rule (an ablation): every attempt counts
                     self.reacquisitions += 1
-                    cam_from_world = np.linalg.inv(base[0].numpy() @ frame.T_base_from_cam)
-                    self.perception.reacquire(frame, self._target_world_pts @ cam_from_world[:3, :3].T
-                                              + cam_from_world[:3, 3])
+                    self._reacquire_hull(frame, np.linalg.inv(base[0].numpy() @ frame.T_base_from_cam))
                 else:
                     self._reacquire(frame, base)
                     self.reacquisitions += 1  # failed attempts (target not in view yet) do not count
@@ -214,36 +212,44 @@ class PlannerTrialRunner(OracleTrialRunner):
         """
         import cv2
 
-        from quadwbg_ms.perception import Annotation, PerceptionError, TargetOutOfViewError, backproject_depth
+        from quadwbg_ms.perception import (
+            Annotation,
+            PerceptionError,
+            TargetOutOfViewError,
+            backproject_depth,
+            transform_points,
+        )
 
         c = self.cfg
         world_from_cam = base[0].numpy() @ frame.T_base_from_cam
         cam_from_world = np.linalg.inv(world_from_cam)
         if self._anchor is None:
-            self.perception.reacquire(frame, self._target_world_pts @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
+            self._reacquire_hull(frame, cam_from_world)
             return
         centre, radius, z_lo, z_hi = self._anchor
-        depth = self.perception.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
-        h, w = depth.shape
+        h, w = frame.ir_left.shape[:2]
         # the cylinder's image region: project its rim
         ang = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
         rim = np.stack(np.broadcast_arrays(centre[0] + radius * np.cos(ang)[:, None],
                                            centre[1] + radius * np.sin(ang)[:, None],
                                            np.array([[z_lo, z_hi]])), -1).reshape(-1, 3)
-        rim_cam = rim @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+        rim_cam = transform_points(cam_from_world, rim)
         region = np.zeros((h, w), np.uint8)
         if (rim_cam[:, 2] > 0.05).all():
             uv = (frame.K_ir @ (rim_cam / rim_cam[:, 2:3]).T).T[:, :2]
             cv2.fillConvexPoly(region, cv2.convexHull(np.round(np.clip(uv, -w, 2 * w)).astype(np.int32)), 1)
+        region = region.astype(bool)
+        if not region.any():  # before the stereo match: failed attempts repeat every frame
+            raise TargetOutOfViewError("the expected target is out of view")
+        depth = self.perception.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
+        valid = region & np.isfinite(depth) & (depth > 0)
+        vs, us = np.nonzero(valid)
+        world = transform_points(world_from_cam, backproject_depth(depth, frame.K_ir, valid))
+        inside = ((np.linalg.norm(world[:, :2] - centre[:2], axis=1) <= radius)
+                  & (world[:, 2] >= z_lo + c.reacquire_above_support_m) & (world[:, 2] <= z_hi))
         mask = np.zeros((h, w), bool)
-        if region.any():
-            vs, us = np.nonzero(region.astype(bool) & (depth > 0))
-            pts = backproject_depth(depth, frame.K_ir, region.astype(bool))
-            world = pts @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
-            inside = ((np.linalg.norm(world[:, :2] - centre[:2], axis=1) <= radius)
-                      & (world[:, 2] >= z_lo + c.reacquire_above_support_m) & (world[:, 2] <= z_hi))
-            mask[vs[inside], us[inside]] = True
-            mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+        mask[vs[inside], us[inside]] = True
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
         if int(mask.sum()) >= c.reacquire_min_px:
             # the in-cylinder pixels miss the target's depth holes and its bottom: GrabCut in their box
             # grown by half its size completes the mask, kept when it stays within the cylinder's image
@@ -256,7 +262,7 @@ class PlannerTrialRunner(OracleTrialRunner):
             try:
                 grown, _ = self.perception.reset(frame, Annotation.from_box(box, view="depth"))
                 grown = grown.astype(bool)
-                ok = ((grown & ~region.astype(bool)).sum() <= 0.2 * grown.sum()
+                ok = ((grown & ~region).sum() <= 0.2 * grown.sum()
                       and (grown & mask).sum() >= 0.7 * mask.sum())
             except PerceptionError:
                 ok = False
@@ -266,10 +272,13 @@ class PlannerTrialRunner(OracleTrialRunner):
             finally:
                 self.perception.config = config
             return
-        if not region.any():
-            raise TargetOutOfViewError("the expected target is out of view")
-        pts = self._target_world_pts @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
-        self.perception.reacquire(frame, pts)
+        self._reacquire_hull(frame, cam_from_world)
+
+    def _reacquire_hull(self, frame, cam_from_world: np.ndarray) -> None:
+        """Re-acquire on the convex hull of the last tracked cloud, moved into this camera frame."""
+        from quadwbg_ms.perception import transform_points
+
+        self.perception.reacquire(frame, transform_points(cam_from_world, self._target_world_pts))
 
     def _set_anchor(self, frame, base) -> None:
         """The target's place in the world from the first frame's tracked cloud (see :meth:`_reacquire`)."""
@@ -344,8 +353,10 @@ class PlannerTrialRunner(OracleTrialRunner):
         super()._remember(frame, base)
         out = self.perception.last_output
         if out is not None and len(out.object_points):
+            from quadwbg_ms.perception import transform_points
+
             world_from_cam = base[0].numpy() @ frame.T_base_from_cam
-            self._target_world_pts = out.object_points @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
+            self._target_world_pts = transform_points(world_from_cam, out.object_points)
 
     def run_trial(self, env, seed: int, height_m: float, video: Path | None = None) -> dict:
         """One episode; with ``video`` (an MP4 path; the env needs ``render_mode="rgb_array"``) it is recorded."""
