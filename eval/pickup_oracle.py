@@ -160,18 +160,14 @@ def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: tor
     return grasps_world[order], ok[order], reach[order]
 
 
-def _rot_z(theta: float) -> torch.Tensor:
-    c, s = math.cos(theta), math.sin(theta)
-    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=DT)
-
-
 def oracle_variants(name: str, pose: torch.Tensor) -> torch.Tensor:
     """The oracle TCP pose turned about world z (top-down: 4 hand yaws over 135 deg; side: the approach
     turned +-0.4 rad), the spread of grasps the detector returns around it. Shape: (4, 4) -> (V, 4, 4)."""
     angles = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4) if name.startswith("top") else (-0.4, -0.2, 0.0, 0.2, 0.4)
+    from quadwbg_ms.reach.so3 import rot_z
+
     out = pose.expand(len(angles), 4, 4).clone()
-    for i, a in enumerate(angles):
-        out[i, :3, :3] = _rot_z(a) @ pose[:3, :3]
+    out[:, :3, :3] = rot_z(torch.tensor(angles, dtype=DT)) @ pose[:3, :3]
     return out
 
 
@@ -186,10 +182,10 @@ def _oracle_targets(centre: torch.Tensor, robot_xyz: torch.Tensor, half_height_m
     side = torch.tensor([[d[0], -d[1], 0.0], [d[1], d[0], 0.0], [0.0, 0.0, 1.0]], dtype=DT)
     top = centre.clone()
     top[2] = centre[2] + max(half_height_m - 0.03, 0.0)
+    from quadwbg_ms.reach.so3 import make_pose
+
     for name, rot, pos in (("top_centre", down, centre), ("side_centre", side, centre), ("top", down, top)):
-        pose = torch.eye(4, dtype=DT)
-        pose[:3, :3], pose[:3, 3] = rot, pos
-        yield name, pose
+        yield name, make_pose(rot, pos.to(DT))
 
 
 class OracleTrialRunner:
@@ -268,8 +264,9 @@ class OracleTrialRunner:
                 n_var = len(variants)
             else:
                 idx, score, n_var = idx[:1], torch.zeros(1, dtype=torch.long), 0
-            order = idx[torch.sort(-score, stable=True).indices]
-            score = torch.sort(-score, stable=True).values.neg()
+            ranked = torch.sort(-score, stable=True)
+            order, score = idx[ranked.indices], ranked.values.neg()
+            pool, pool_reachability = world[order], gorm.reachability[0, order]
             picks = []
             for i, sc in zip(order.tolist(), score.tolist()):
                 if all(float(torch.linalg.norm(world[i, :3, 3] - world[j, :3, 3])) >= 0.1 for j, _ in picks):
@@ -277,8 +274,8 @@ class OracleTrialRunner:
                 if len(picks) >= self.cfg.max_placements:
                     break
             choices = [dict(kind=name, base=world[i][None], plannable=f"{sc}/{n_var}", score=sc / max(n_var, 1),
-                            gorm_reachability=float(gorm.reachability[0, i]), pool=world[order],
-                            pool_reachability=gorm.reachability[0, order]) for i, sc in picks]
+                            gorm_reachability=float(gorm.reachability[0, i]), pool=pool,
+                            pool_reachability=pool_reachability) for i, sc in picks]
             if best is None or choices[0]["score"] > best[0]["score"]:
                 best = choices
             if m <= 0 or 2 * picks[0][1] >= n_var:
@@ -319,10 +316,6 @@ class OracleTrialRunner:
             _step(u, legs, q_look[0], spec.GRIPPER.max_opening_m / 2)
         return dict(base_height_m=height, base_pitch_rad=pitch, base_yaw_rad=yaw, gorm_target=kind,
                     gorm_reachability=choice["gorm_reachability"], base_plannable=choice["plannable"])
-
-    def place_at_gorm(self, u, height_m: float, generator: torch.Generator) -> dict:
-        """Put the robot at the first of :meth:`base_choices`; returns the settings used."""
-        return self.place_at(u, self.base_choices(u, height_m, generator)[0])
 
     # ------------------------------------------------------------------ one trial
     def run_trial(self, env, seed: int, height_m: float) -> dict:
@@ -649,13 +642,13 @@ def summarise(out: Path, cfg: PickupOracleConfig, done: dict, categories, height
             outcomes = [r["outcome"] for r in recs]
             rate = float(np.mean([o == "success" for o in outcomes])) if recs else 0.0
             fails = {o: outcomes.count(o) for o in REASONS}
-            by_rule = {rule: float(np.mean([rule_outcome(r, rule) == "success" for r in recs])) if recs else 0.0
+            outs = {rule: [rule_outcome(r, rule) for r in recs] for rule in SUCCESS_RULES}
+            by_rule = {rule: float(np.mean([o == "success" for o in outs[rule]])) if recs else 0.0
                        for rule in SUCCESS_RULES}
             per.setdefault(category, {})[f"{float(height):.2f}"] = dict(
                 trials=len(recs), success_rate=rate, failures=fails,
                 success_rate_by_rule=by_rule,
-                failures_by_rule={rule: {o: [rule_outcome(r, rule) for r in recs].count(o) for o in REASONS}
-                                  for rule in SUCCESS_RULES})
+                failures_by_rule={rule: {o: outs[rule].count(o) for o in REASONS} for rule in SUCCESS_RULES})
             rows.append([category, f"{float(height):.2f}", len(recs)] + [f"{100 * by_rule[rule]:.1f}" for rule in
                                                                            SUCCESS_RULES]
                         + [" ".join(f"{k}={v}" for k, v in fails.items() if v) or "-"])

@@ -156,9 +156,10 @@ class GraspExecutor:
         self.failure[mask] = int(GraspFailure.NONE)
         self.held_after_close[mask] = False
         self.supports = supports
-        self.has_lift_path[mask] = plan is not None and plan.q_lift is not None
+        lift_path = plan is not None and plan.q_lift is not None
+        self.has_lift_path[mask] = lift_path
         self.lift_max[mask] = self.planner.config.lift_m
-        if plan is not None and plan.q_lift is not None:
+        if lift_path:
             n, w = plan.q_lift.shape[:2]
             if self.lift_q is None:
                 self.lift_q = torch.zeros(n, w + 1, 6, dtype=dt)
