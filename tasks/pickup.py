@@ -163,13 +163,12 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
                 n = self.num_envs
                 self.object_rest_z = torch.zeros(n)
                 self.support_height_m = torch.zeros(n)
-                self._hold_counter = torch.zeros(n, dtype=torch.int32)
-                self._hold_counter_grasped = torch.zeros(n, dtype=torch.int32)
+                # steps held lifted per env, one column per rule of SUCCESS_RULES
+                self._hold_counter = torch.zeros(n, len(SUCCESS_RULES), dtype=torch.int32)
                 self._last_counted_step = torch.full((n,), -1, dtype=torch.int32)
             self.object_rest_z[env_idx] = obj_p[:, 2]
             self.support_height_m[env_idx] = heights
             self._hold_counter[env_idx] = 0
-            self._hold_counter_grasped[env_idx] = 0
             self._last_counted_step[env_idx] = -1
 
     def record_rest_height(self) -> None:
@@ -178,7 +177,6 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
         hold counters."""
         self.object_rest_z[:] = self.object.pose.p[:, 2]
         self._hold_counter[:] = 0
-        self._hold_counter_grasped[:] = 0
 
     # ------------------------------------------------------------------ evaluation
 
@@ -188,25 +186,21 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
         height_gain = self.object.pose.p[:, 2] - self.object_rest_z
         is_grasped = self.agent.is_grasping(self.object)
         raised = height_gain > self.lift_height_m
-        lifted_tcp = raised & (tcp_dist < self.tcp_distance_m)
-        lifted_grasped = raised & is_grasped
+        lifted = torch.stack([raised & (tcp_dist < self.tcp_distance_m), raised & is_grasped], dim=1)  # SUCCESS_RULES
         steps = self.elapsed_steps.to(torch.int32).clone()  # clone: .to() may alias the env counter
         new_step = steps != self._last_counted_step
-        self._hold_counter = torch.where(lifted_tcp, self._hold_counter + new_step.int(),
+        self._hold_counter = torch.where(lifted, self._hold_counter + new_step.int()[:, None],
                                          torch.zeros_like(self._hold_counter))
-        self._hold_counter_grasped = torch.where(lifted_grasped, self._hold_counter_grasped + new_step.int(),
-                                                 torch.zeros_like(self._hold_counter_grasped))
         self._last_counted_step = steps
         fallen = self.agent.is_fallen()
-        success_tcp = (self._hold_counter >= self.hold_steps) & ~fallen
-        success_grasped = (self._hold_counter_grasped >= self.hold_steps) & ~fallen
-        by_grasp = self.success_rule == "grasped"
+        success = (self._hold_counter >= self.hold_steps) & ~fallen[:, None]
+        rule = SUCCESS_RULES.index(self.success_rule)
         return dict(
-            success=success_grasped if by_grasp else success_tcp,
-            success_tcp_distance=success_tcp,
-            success_grasped=success_grasped,
+            success=success[:, rule],
+            success_tcp_distance=success[:, SUCCESS_RULES.index("tcp_distance")],
+            success_grasped=success[:, SUCCESS_RULES.index("grasped")],
             is_grasped=is_grasped,
-            lifted=lifted_grasped if by_grasp else lifted_tcp,
+            lifted=lifted[:, rule],
             fallen=fallen,
             fail=fallen,
             tcp_to_object_m=tcp_dist,
