@@ -6,8 +6,12 @@ drives the ``base_5d`` robot for 150 high-level steps (8 control steps each, arm
 pose); the figure is the mean RM reachability (``rm.reachability``, default RM) of the target
 grasp relative to the body at the end, in %. Measured on the batched twin (many trials) and on
 the ManiSkill task (fewer: one CPU env runs a few hundred control steps/s). A ``stand_still``
-row (nominal command throughout) shows the reachability of the start poses. The paper's
-masked-depth policy is not reproduced here.
+row (nominal command throughout) shows the reachability of the start poses.
+
+The ``masked_depth`` policy (the paper's ablation: the masked wrist depth image instead of the
+target pose, trained with the VBC rewards) sees, on the twin, the ray-cast image of
+:mod:`quadwbg_ms.rl.masked_depth` and, in ManiSkill, the renderer's depth under the ground-truth
+target mask, arm at the ready pose in both.
 """
 
 from __future__ import annotations
@@ -20,8 +24,9 @@ import torch
 
 from quadwbg_ms.paths import assets_dir
 from quadwbg_ms.reach import RMConfig, load_or_build
+from quadwbg_ms.rl.masked_depth import MaskedDepthConfig
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
-from quadwbg_ms.rl.train_planner import load_policy
+from quadwbg_ms.rl.planner_policy import PlannerPolicy
 from quadwbg_ms.rl.twin import NOMINAL_COMMAND, action_from_command
 
 PAPER_PERCENT = {
@@ -39,26 +44,39 @@ TRACE_STEPS = (25, 50, 75, 100, 125)
 """Twin: the mean reachability is also recorded after steps 25, 50, 75, 100, 125 (horizon check)."""
 
 
+class _StandStill:
+    obs = "pose"
+
+    def __call__(self, obs: torch.Tensor, depth=None) -> torch.Tensor:
+        return action_from_command(NOMINAL_COMMAND).expand(obs.shape[0], 5)
+
+
 def _policy_fn(name: str, checkpoints: Path):
-    if name == "stand_still":
-        nominal = action_from_command(NOMINAL_COMMAND)
-        return lambda obs: nominal.expand(obs.shape[0], 5)
-    policy = load_policy(checkpoints / f"planner_{name}")
-    return lambda obs: policy(obs)
+    return _StandStill() if name == "stand_still" else PlannerPolicy(checkpoints / f"planner_{name}")
+
+
+def _obs_kind(policy) -> str:
+    return getattr(policy, "obs", "pose")
 
 
 def twin_reachability(policy, height_m: float, trials: int, seed: int, rm) -> dict:
-    """Final reachability of ``trials`` twin episodes at one support height (the policy maps (N, 38) -> (N, 5))."""
+    """Final reachability of ``trials`` twin episodes at one support height.
+
+    ``policy(obs)`` maps (N, 38) -> (N, 5); a policy whose ``obs`` attribute is ``masked_depth`` is
+    called ``policy(obs, depth)`` with the twin's masked depth image.
+    """
     # the GORM candidates only give the share of targets with a feasible base pose here (random: cheaper)
     cfg = PlannerEnvConfig(num_envs=trials, pool_size=trials, heights_m=(height_m,), require_candidates=False,
-                           sequential_pool=True, resample_heading=False, seed=seed, gorm_selection="random")
+                           sequential_pool=True, resample_heading=False, seed=seed, gorm_selection="random",
+                           obs=_obs_kind(policy))
     env = PlannerTwinEnv(cfg, rm)
     feasible = float((env.gorm.num_valid > 0).float().mean())
     obs = env.observation()
     by_step = {}
+    act = ((lambda o: policy(o, env.masked_depth())) if cfg.obs == "masked_depth" else policy)
     with torch.inference_mode():
         for step in range(1, HIGH_LEVEL_STEPS + 1):
-            obs, _, done, extras = env.step(policy(obs))
+            obs, _, done, extras = env.step(act(obs))
             if step in TRACE_STEPS:  # before the auto-reset at step 150
                 by_step[str(step)] = float(env.reachability().mean())
     assert bool(done.all())
@@ -93,22 +111,67 @@ def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) 
     """Final reachability of ``trials`` episodes of ``QuadWBG-PickUp-v1`` (base_5d), seeds seed..seed+trials-1."""
     from quadwbg_ms.rl.maniskill_planner import ManiSkillPlannerEnv, reachability_now
 
-    env = ManiSkillPlannerEnv(support_height=height_m)
+    masked = _obs_kind(policy) == "masked_depth"
+    env = ManiSkillPlannerEnv(support_height=height_m, masked_depth=MaskedDepthConfig() if masked else None)
+    act = (lambda o: policy(o, env.masked_depth())) if masked else policy
     values, t0 = [], time.perf_counter()
     try:
         with torch.inference_mode():
             for k in range(trials):
                 obs = env.reset(seed=seed + k)
                 for _ in range(HIGH_LEVEL_STEPS):
-                    obs = env.step(policy(obs))
+                    obs = env.step(act(obs))
                 values.append(reachability_now(env, rm))
     finally:
         env.close()
+    return _summary(values, [seed + k for k in range(trials)], time.perf_counter() - t0)
+
+
+def _summary(values: list[float], seeds: list[int], wall_s: float) -> dict:
     t = torch.tensor(values)
-    return dict(mean=float(t.mean()), std=float(t.std()) if trials > 1 else 0.0, trials=trials,
-                share_above_threshold=float((t >= REACH_THRESHOLD).float().mean()),
-                seeds=[seed + k for k in range(trials)], values=values,
-                wall_s_per_episode=round((time.perf_counter() - t0) / max(trials, 1), 1))
+    return dict(mean=float(t.mean()), std=float(t.std()) if len(values) > 1 else 0.0, trials=len(values),
+                share_above_threshold=float((t >= REACH_THRESHOLD).float().mean()), seeds=seeds, values=values,
+                wall_s_per_episode=round(wall_s / max(len(values), 1), 1))
+
+
+MANISKILL_SHARD_TRIALS = 25
+"""ManiSkill episodes per shard (one policy and height each) when they run in worker processes."""
+
+
+def _maniskill_shard(job: tuple) -> dict:
+    """One shard: (policy name, checkpoints folder, height, first seed, trials) -> maniskill_reachability + keys."""
+    name, checkpoints, height, first, count = job
+    torch.set_num_threads(1)
+    rm = load_or_build(RMConfig(), progress=False)
+    out = maniskill_reachability(_policy_fn(name, Path(checkpoints)), height, count, first, rm)
+    return dict(out, name=name, height=height)
+
+
+def maniskill_table(policies: tuple[str, ...], heights: tuple[float, ...], trials: int, seed: int,
+                    checkpoints: Path, workers: int = 1, backend: str = "process") -> dict:
+    """``maniskill_reachability`` of every policy and height, split into shards of at most
+    ``MANISKILL_SHARD_TRIALS`` seeds run over ``workers`` processes (``eval.shards.map_jobs``).
+    Returns {policy: {str(height): summary}}; the seeds of each cell are seed..seed+trials-1."""
+    from quadwbg_ms.eval.shards import map_jobs, split_range
+
+    chunks = split_range(seed, trials, max(1, -(-trials // MANISKILL_SHARD_TRIALS)))
+    jobs = [(name, str(checkpoints), h, first, n) for name in policies for h in heights for first, n in chunks]
+    finished = [0]
+
+    def progress(r: dict) -> None:
+        finished[0] += 1
+        print(f"  ManiSkill shard {finished[0]}/{len(jobs)}: {r['name']} at {r['height']} m, seeds "
+              f"{r['seeds'][0]}-{r['seeds'][-1]}: mean {100 * r['mean']:.1f} %", flush=True)
+
+    parts = map_jobs(_maniskill_shard, jobs, backend=backend, workers=workers, on_result=progress)
+    table: dict = {}
+    for name in policies:
+        for h in heights:
+            mine = sorted((r for r in parts if r["name"] == name and r["height"] == h), key=lambda r: r["seeds"][0])
+            table.setdefault(name, {})[str(h)] = _summary(
+                [v for r in mine for v in r["values"]], [s for r in mine for s in r["seeds"]],
+                sum(r["wall_s_per_episode"] * r["trials"] for r in mine))
+    return table
 
 
 def _row(name: str, vals) -> str:
@@ -117,18 +180,22 @@ def _row(name: str, vals) -> str:
 
 def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M,
         policies: tuple[str, ...] = ("gorm", "vbc"), seed: int = 0, maniskill_trials: int = 5,
-        twin_baseline: bool = True, checkpoints_dir: Path | None = None) -> dict:
+        twin_baseline: bool = True, checkpoints_dir: Path | None = None, workers: int = 1,
+        backend: str = "process") -> dict:
     """Measures the reachability table, prints it beside the paper's, writes ``out_dir/reach.json``.
 
     Args:
         out_dir: output folder (created).
         trials: twin episodes per height and policy (the paper: 500).
         heights: support heights (m).
-        policies: planners from ``assets/checkpoints/planner_<name>`` ("gorm", "vbc"), or "stand_still".
+        policies: planners from ``assets/checkpoints/planner_<name>`` ("gorm", "vbc", "masked_depth"), or
+            "stand_still".
         seed: seed of the twin scenes; ManiSkill episodes use seeds seed..seed+maniskill_trials-1.
         maniskill_trials: ManiSkill episodes per height and policy (0: twin only).
         twin_baseline: add the ``stand_still`` row on the twin.
         checkpoints_dir: folder holding ``planner_<name>/`` (default ``assets/checkpoints``).
+        workers: processes for the ManiSkill episodes (shards of ``MANISKILL_SHARD_TRIALS`` seeds).
+        backend: how the shards run (``eval.shards.BACKENDS``).
 
     Returns:
         The JSON payload.
@@ -139,6 +206,10 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoints = Path(checkpoints_dir) if checkpoints_dir else assets_dir() / "checkpoints"
+    missing = [n for n in policies if n != "stand_still" and not (checkpoints / f"planner_{n}" / "policy.pt").is_file()]
+    if missing:
+        raise ValueError(f"no planner_{missing[0]}/policy.pt in {checkpoints} (policies: gorm, vbc, masked_depth, "
+                         "stand_still, or your own folder name)")
     rm = load_or_build(RMConfig(), progress=False)
     twin_names = list(policies) + (["stand_still"] if twin_baseline and "stand_still" not in policies else [])
     results: dict = {"twin": {}, "maniskill": {}}
@@ -146,10 +217,8 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
         fn = _policy_fn(name, checkpoints)
         results["twin"][name] = {str(h): twin_reachability(fn, h, trials, seed, rm) for h in heights}
     if maniskill_trials > 0:
-        for name in policies:
-            fn = _policy_fn(name, checkpoints)
-            results["maniskill"][name] = {str(h): maniskill_reachability(fn, h, maniskill_trials, seed, rm)
-                                          for h in heights}
+        results["maniskill"] = maniskill_table(tuple(policies), tuple(heights), maniskill_trials, seed, checkpoints,
+                                               workers, backend)
     print(f"\nReachability (%) after {HIGH_LEVEL_STEPS} high-level steps, Cup; heights {heights} m")
     print(f"{'':<28}" + "".join(f"{h:>9.2f}" for h in heights))
     for where, rows in results.items():
@@ -171,13 +240,17 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
                                        for where, rows in results.items()},
         details=results, paper_percent={k: dict(zip(map(str, PAPER_HEIGHTS_M), v)) for k, v in PAPER_PERCENT.items()},
         settings=dict(trials_twin=trials, trials_maniskill=maniskill_trials, heights_m=list(heights),
-                      policies=list(policies), seed=seed, high_level_steps=HIGH_LEVEL_STEPS,
+                      policies=list(policies), seed=seed, workers=workers, backend=backend,
+                      high_level_steps=HIGH_LEVEL_STEPS,
                       control_steps_per_high_level=8, object_category="Cup", rm="RMConfig() default",
                       reach_threshold=REACH_THRESHOLD,
-                      checkpoints=str(checkpoints), masked_depth="not reproduced"),
+                      checkpoints=str(checkpoints),
+                      masked_depth_source=dict(twin="ray-cast cylinder + stereo-like noise",
+                                               maniskill="ideal depth under the ground-truth mask")),
         quadwbg_ms_version=quadwbg_ms.__version__)
     (out_dir / "reach.json").write_text(json.dumps(payload, indent=1))
     return payload
 
 
-__all__ = ["PAPER_PERCENT", "maniskill_reachability", "reachability_upper_bound", "run", "twin_reachability"]
+__all__ = ["PAPER_PERCENT", "maniskill_reachability", "maniskill_table", "reachability_upper_bound", "run",
+           "twin_reachability"]

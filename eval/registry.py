@@ -155,6 +155,10 @@ class ReachEval:
     """First seed."""
     checkpoints_dir: Path | None = None
     """Folder holding ``planner_<name>/`` (default: the shipped ``assets/checkpoints``)."""
+    workers: int = 1
+    """Processes for the ManiSkill episodes (shards of 25 seeds; 2 on this 2-core machine)."""
+    backend: str = "process"
+    """How the ManiSkill shards run: serial, process or ray."""
 
 
 def _reach(cfg: ReachEval) -> None:
@@ -163,7 +167,7 @@ def _reach(cfg: ReachEval) -> None:
     if cfg.trials < 1 or cfg.maniskill_trials < 0:
         raise ValueError(f"--trials must be >= 1 and --maniskill-trials >= 0, got {cfg.trials}, {cfg.maniskill_trials}")
     run(cfg.out, cfg.trials, tuple(cfg.heights), tuple(cfg.policies), cfg.seed, maniskill_trials=cfg.maniskill_trials,
-        checkpoints_dir=_checked_dir(cfg.checkpoints_dir))
+        checkpoints_dir=_checked_dir(cfg.checkpoints_dir), workers=cfg.workers, backend=cfg.backend)
 
 
 EVALUATIONS = {

@@ -17,14 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from quadwbg_ms.eval.reach_eval import PAPER_PERCENT as PAPER_REACH
+
 logger = logging.getLogger(__name__)
 
 PAPER_PICKUP = {"Ball": 91.66, "Long Box": 89.67, "Square Box": 90.67, "Bottle": 81.33, "Cup": 89.67,
                 "Bowl": 84.33, "Drill": 88.00}
 """The paper's simulated pick-up success per category (Table: Ours; std 3.46)."""
-PAPER_REACH = {"gorm": (91.6, 99.6, 79.4, 76.0), "vbc": (63.3, 55.5, 45.6, 51.4),
-               "masked_depth": (32.7, 15.5, 37.4, 52.7)}
-"""The paper's reachability after step 150 (%), Cup at 0 / 0.3 / 0.75 / 1.0 m."""
 
 
 @dataclass
@@ -95,6 +94,21 @@ def _planner_pickup_section(doc: dict) -> tuple[list[str], list[list]]:
             rows.append([planner, "mean (std)", f"{100 * o['mean_success_rate']:.1f} "
                          f"({100 * o['std_across_categories']:.1f})", "", paper_mean if planner == "gorm" else "–"])
     return ["planner", "category", "success % (trials)", "failures", "paper %"], rows
+
+
+def reach_table(doc: dict) -> tuple[list[str], list[list]]:
+    """reach.json as (header, rows): one row per simulator and policy, then the paper's rows."""
+    heights = [str(h) for h in doc["settings"]["heights_m"]]
+    paper_heights = [str(h) for h in (0.0, 0.3, 0.75, 1.0)]
+    rows = []
+    for where, per_policy in doc["figures_percent"].items():
+        for name, per_h in per_policy.items():
+            n = doc["settings"]["trials_twin" if where == "twin" else "trials_maniskill"]
+            rows.append([f"{where}: {name} (n={n})"] + [f"{per_h[h]:.1f}" if h in per_h else "–" for h in heights])
+    for name, vals in PAPER_REACH.items():
+        paper = dict(zip(paper_heights, vals))
+        rows.append([f"paper: {name}"] + [f"{paper[h]:.1f}" if h in paper else "–" for h in heights])
+    return ["policy"] + [f"{float(h):.2f} m" for h in heights], rows
 
 
 def _generic_rows(doc: dict, keys) -> list[list]:
@@ -209,9 +223,8 @@ def build_report(cfg: ReportConfig) -> Path:
             "quadwbg eval workspace --out DIR")
     if found["reach.json"]:
         doc = json.loads(found["reach.json"].read_text())
-        rows = _generic_rows(doc, sorted(k for k in doc if isinstance(doc[k], (int, float))))
-        add("Reachability after step 150", "Paper: " + json.dumps(PAPER_REACH), (["figure", "value"], rows),
-            command="quadwbg eval reach --trials N --out DIR")
+        add("Reachability after step 150", "Mean RM reachability (%) of the target grasp relative to the body, "
+            "Cup; n = trials per height.", reach_table(doc), command="quadwbg eval reach --trials N --out DIR")
     if found["loco.json"]:
         add("5D locomotion", "Command tracking of the low-level controller.", None,
             found["loco.json"].parent / "loco_traces.png", "quadwbg eval loco --episodes 20 --out DIR")

@@ -6,7 +6,7 @@
     quadwbg export --out DIR          rendered dataset export (HDF5 shards, manifest, checksums)
     quadwbg report --out out/report   one page with every evaluation beside the paper
     quadwbg eval <name> ... --out DIR evaluations (``quadwbg eval --help`` lists them)
-    quadwbg train planner ...         PPO on the batched base_5d twin (``--reward gorm|vbc``)
+    quadwbg train planner ...         PPO on the batched base_5d twin (``--reward gorm|vbc --obs pose|masked_depth``)
     quadwbg train loco ...            5D locomotion: PPO teacher / GRU student (``--stage teacher|student``)
 
 Bad input ends with a one-line ``error: ...`` and exit code 2.

@@ -10,6 +10,14 @@ The target grasp is drawn once per episode from the annotation model of
 :mod:`quadwbg_ms.rl.grasp_targets` on the task's ground-truth object pose (the perception
 stack is not in this loop), stored in the object frame and re-expressed with the object's
 current pose at every step (the object may be pushed).
+
+With ``masked_depth=MaskedDepthConfig()`` the env renders the wrist camera (424x240, depth and
+segmentation) on demand and :meth:`ManiSkillPlannerEnv.masked_depth` returns the masked-depth
+policy's image (ideal depth under the ground-truth target mask, :mod:`quadwbg_ms.rl.masked_depth`);
+the control steps then skip the observations (``step_without_obs``) so the cameras render once per
+high-level step. With its ``look_at`` the arm tracks the object as in the twin: at reset it is set
+to the joints of ``INITIAL_TRACKING_STEPS`` look-at steps from the ready pose, and each high-level
+step commands the joints of 8 more, computed from the body pose at the start of the step.
 """
 
 from __future__ import annotations
@@ -21,9 +29,12 @@ import quadwbg_ms  # noqa: F401  (registers the tasks)
 from quadwbg_ms.objects import load_catalog
 from quadwbg_ms.reach.so3 import invert_pose
 from quadwbg_ms.rl.grasp_targets import GraspAnnotationConfig, annotate_grasps
+from quadwbg_ms.rl.masked_depth import LookAtArm, MaskedDepthConfig, downsample_masked_depth, object_centre
+from quadwbg_ms.rl.planner_env import INITIAL_TRACKING_STEPS
 from quadwbg_ms.rl.planner_obs import planner_observation, target_in_body
 from quadwbg_ms.rl.twin import CONTROL_STEPS_PER_HIGH_LEVEL, NOMINAL_COMMAND, action_from_command, command_from_action
 from quadwbg_ms.robot import spec
+from quadwbg_ms.tasks.base import step_without_obs
 
 
 class ManiSkillPlannerEnv:
@@ -34,14 +45,20 @@ class ManiSkillPlannerEnv:
         object_category: object category of the task (default Cup, as the paper's ablation).
         annotation: grasp annotation model.
         control_steps_per_high_level: env steps per planner step (8: 6.25 Hz).
+        masked_depth: render the masked-depth image (module docstring); None: state observations only.
     """
 
     def __init__(self, support_height=0.0, object_category: str = "Cup",
                  annotation: GraspAnnotationConfig = GraspAnnotationConfig(),
-                 control_steps_per_high_level: int = CONTROL_STEPS_PER_HIGH_LEVEL, **env_kwargs):
+                 control_steps_per_high_level: int = CONTROL_STEPS_PER_HIGH_LEVEL,
+                 masked_depth: MaskedDepthConfig | None = None, **env_kwargs):
         kwargs = dict(robot_mode="base_5d", control_mode="base_5d", obs_mode="state", object_category=object_category,
                       support_height=support_height, ir_projector=False, reconfiguration_freq=1)
+        if masked_depth is not None:
+            kwargs.update(obs_mode="depth+segmentation", camera_resolution="424x240")
         kwargs.update(env_kwargs)
+        self.masked_depth_config = masked_depth
+        self.look_at = LookAtArm(masked_depth) if masked_depth is not None and masked_depth.look_at else None
         self.env = gym.make("QuadWBG-PickUp-v1", **kwargs)
         self.u = self.env.unwrapped
         self.annotation = annotation
@@ -76,6 +93,17 @@ class ManiSkillPlannerEnv:
     def observation(self) -> torch.Tensor:
         return planner_observation(self.base_pose(), self.target_pose(), self.joint_positions(), self.last_action)
 
+    def masked_depth(self) -> torch.Tensor:
+        """The masked wrist depth image now (renders the wrist cameras). Shape: (1, 1, H, W)."""
+        from quadwbg_ms.perception_io import ideal_depth_m, target_mask
+
+        if self.masked_depth_config is None:
+            raise RuntimeError("this env was made without masked_depth=MaskedDepthConfig(...)")
+        obs = self.u.get_obs()
+        actor_id = int(self.u.object._objs[0].per_scene_id)
+        return downsample_masked_depth(ideal_depth_m(obs), target_mask(obs, actor_id, view="ir"),
+                                       self.masked_depth_config)
+
     def target_in_body(self) -> torch.Tensor:
         """Target grasp in the body frame. Shape: (1, 4, 4)."""
         return target_in_body(self.base_pose(), self.target_pose())
@@ -94,11 +122,24 @@ class ManiSkillPlannerEnv:
         target = annotate_grasps(obj, ext, self.base_pose()[:, :2, 3], gen, self.annotation)
         self._grasp_in_object = invert_pose(obj) @ target
         self.last_action = action_from_command(NOMINAL_COMMAND)[None]
+        self._arm = torch.as_tensor(spec.ARM_READY_QPOS, dtype=torch.float32)
+        if self.look_at is not None:  # the first view, as in the twin (the arm is placed there)
+            self._arm = self.look_at.step(self._arm[None], self._object_in_body(), INITIAL_TRACKING_STEPS)[0]
+            qpos[:, self._arm_idx.to(qpos.device)] = self._arm.to(qpos)
+            self.u.agent.robot.set_qpos(qpos)
         return self.observation()
+
+    def _object_in_body(self) -> torch.Tensor:
+        """The object's centre in the body frame. Shape: (1, 3)."""
+        ext = torch.tensor([self._catalog[self.u.object_instance[0]]["extents_m"]], dtype=torch.float32)
+        base = self.base_pose()
+        return ((object_centre(self.object_pose(), ext) - base[:, :3, 3])[:, None] @ base[:, :3, :3])[:, 0]
 
     def step(self, action: torch.Tensor) -> torch.Tensor:
         """One high-level step with a normalised action (1, 5). Returns obs (1, 38)."""
         a = action.detach().to(torch.float32).reshape(1, 5).clamp(-1.0, 1.0)
+        if self.look_at is not None:
+            self._arm = self.look_at.step(self._arm[None], self._object_in_body())[0]
         self.step_command(command_from_action(a))
         self.last_action = a
         return self.observation()
@@ -107,7 +148,10 @@ class ManiSkillPlannerEnv:
         """Holds a physical 5D command (1, 5) for ``steps`` env steps (default: one high-level step)."""
         full = torch.cat([command.reshape(5), self._arm, self._grip])[None]
         for _ in range(steps or self.steps_per_high_level):
-            self.env.step(full)
+            if self.masked_depth_config is None:
+                self.env.step(full)
+            else:  # the cameras render only when masked_depth() asks
+                step_without_obs(self.env, full)
 
 
 def reachability_now(env: ManiSkillPlannerEnv, rm) -> float:

@@ -17,6 +17,10 @@ feasible proposal 0.78-0.90). There are no contacts in the twin: the trunk can p
 (GORM's candidates avoid them, the path to them is not checked); the ``support_collision`` reward
 term (weight in the reward dataclasses, 0 = off) penalises each step the body spheres touch the
 support box.
+
+With ``obs="masked_depth"`` (the paper's masked-depth ablation) the env also renders the masked wrist
+depth image of :mod:`quadwbg_ms.rl.masked_depth` (:meth:`PlannerTwinEnv.masked_depth`); the policy then
+sees it instead of the target pose (``PlannerVecEnv``).
 """
 
 from __future__ import annotations
@@ -32,6 +36,14 @@ from quadwbg_ms.reach import GORM, GORMConfig, ReachabilityMap, SupportBoxes
 from quadwbg_ms.reach.supports import default_body_spheres
 from quadwbg_ms.rl import planner_rewards as terms
 from quadwbg_ms.rl.grasp_targets import SUPPORT_HEIGHTS_M, GraspAnnotationConfig, PlannerScene, sample_scenes
+from quadwbg_ms.rl.masked_depth import (
+    LookAtArm,
+    MaskedDepthConfig,
+    add_stereo_noise,
+    camera_in_body,
+    object_centre,
+    render_cylinder_depth,
+)
 from quadwbg_ms.rl.planner_obs import OBS_DIM, planner_observation, target_in_body
 from quadwbg_ms.rl.planner_rewards import GORMRewardWeights, VBCRewardWeights
 from quadwbg_ms.rl.twin import (
@@ -54,6 +66,8 @@ class PlannerEnvConfig:
     """Parallel envs."""
     reward: Literal["gorm", "vbc"] = "gorm"
     """Reward set: the paper's GORM reward or VBC's approach/assistant terms ("w/o GORM")."""
+    obs: Literal["pose", "masked_depth"] = "pose"
+    """What the policy sees of the target: the grasp pose (paper) or the masked wrist depth image."""
     episode_high_level_steps: int = 150
     """Episode length in high-level steps (the pick-up task's limit)."""
     heights_m: tuple[float, ...] = SUPPORT_HEIGHTS_M
@@ -83,10 +97,19 @@ class PlannerEnvConfig:
     gorm_build_proposals: int = 8192
     """With ``top_reachability``: proposals drawn per target (``GORMConfig.num_proposals``)."""
     twin: TwinConfig = field(default_factory=TwinConfig)
+    masked_depth: MaskedDepthConfig = field(default_factory=MaskedDepthConfig)
+    """Image size and noise with ``obs="masked_depth"``."""
+    masked_depth_noise: bool = True
+    """Add ``add_stereo_noise`` to the rendered image (training; the evaluation on the twin too)."""
     annotation: GraspAnnotationConfig = field(default_factory=GraspAnnotationConfig)
     gorm: GORMConfig = field(default_factory=GORMConfig)
     gorm_weights: GORMRewardWeights = field(default_factory=GORMRewardWeights)
     vbc_weights: VBCRewardWeights = field(default_factory=VBCRewardWeights)
+
+
+INITIAL_TRACKING_STEPS = 150
+"""Look-at control steps at a reset (3 s, at most ~3 rad of turn): the first view, in which the
+target is annotated."""
 
 
 def _index_supports(s: SupportBoxes, idx: torch.Tensor) -> SupportBoxes:
@@ -166,6 +189,9 @@ class PlannerTwinEnv:
         self.last_action = nominal.repeat(e, 1)
         self.last_last_action = nominal.repeat(e, 1)
         self.closest_tcp_m = torch.zeros(e)
+        md = config.masked_depth
+        self.look_at = LookAtArm(md) if config.obs == "masked_depth" and md.look_at else None
+        self.arm_q = self.look_at.ready.repeat(e, 1) if self.look_at is not None else None
         self.reset(torch.arange(e))
 
     def _gorm_rows(self, idx: torch.Tensor) -> GORM:
@@ -196,6 +222,16 @@ class PlannerTwinEnv:
         self.last_last_action[env_idx] = self._nominal_action
         base = self.twin.base_pose()[env_idx]
         self.closest_tcp_m[env_idx] = self._tcp_distance(base, self.target_pose[env_idx])
+        if self.look_at is not None:  # the first view: tracking from the ready pose
+            self.arm_q[env_idx] = self.look_at.step(self.look_at.ready.expand(b, 6), self._object_in_body(env_idx),
+                                                    steps=INITIAL_TRACKING_STEPS)
+
+    def _object_in_body(self, env_idx: torch.Tensor | None = None) -> torch.Tensor:
+        """Object centres in the body frame. Shape: (b, 3)."""
+        idx = self.pool_idx if env_idx is None else self.pool_idx[env_idx]
+        base = self.twin.base_pose() if env_idx is None else self.twin.base_pose()[env_idx]
+        centre = object_centre(self.pool.object_pose[idx], self.pool.object_extents_m[idx])
+        return ((centre - base[:, :3, 3])[:, None] @ base[:, :3, :3])[:, 0]
 
     def _tcp_distance(self, base: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         tcp = base @ self.tcp_in_body
@@ -204,9 +240,21 @@ class PlannerTwinEnv:
     def observation(self) -> torch.Tensor:
         """Current 38-D observations. Shape: (E, 38)."""
         q = self.twin.joint_positions()
+        if self.look_at is not None:
+            q = torch.cat([q[:, :12], self.arm_q], 1)
         if self.config.joint_obs_noise_std_rad > 0:
             q = q + self.config.joint_obs_noise_std_rad * torch.randn(q.shape, generator=self.gen)
         return planner_observation(self.twin.base_pose(), self.target_pose, q, self.last_action)
+
+    def masked_depth(self) -> torch.Tensor:
+        """The masked wrist depth image of each env (arm at the ready pose). Shape: (E, 1, H, W)."""
+        cfg = self.config.masked_depth
+        base = self.twin.base_pose()
+        camera = self.look_at.camera_world(base, self.arm_q) if self.look_at is not None else base @ camera_in_body()
+        idx = self.pool_idx
+        img = render_cylinder_depth(camera, self.pool.object_pose[idx], self.pool.object_extents_m[idx],
+                                    _index_supports(self.pool_supports, idx), cfg)
+        return add_stereo_noise(img, cfg, self.gen) if self.config.masked_depth_noise else img
 
     def reachability(self) -> torch.Tensor:
         """RM reachability of each target grasp from the current trunk pose. Shape: (E,)."""
@@ -226,6 +274,8 @@ class PlannerTwinEnv:
         """
         a = action.detach().to(torch.float32).clamp(-1.0, 1.0)
         cmd = command_from_action(a)
+        if self.look_at is not None:  # the arm's targets for this step, from where the body starts it (as in the task)
+            self.arm_q = self.look_at.step(self.arm_q, self._object_in_body())
         self.twin.step_high_level(cmd, generator=self.gen)
         base = self.twin.base_pose()
         parts = self._reward_terms(base, a, cmd)
@@ -271,4 +321,4 @@ class PlannerTwinEnv:
             action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero, support_collision=contact)
 
 
-__all__ = ["OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_gorm", "build_pool"]
+__all__ = ["INITIAL_TRACKING_STEPS", "OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_gorm", "build_pool"]

@@ -4,9 +4,10 @@
         --out assets/checkpoints/planner_gorm
 
 Writes, together, to ``out``: ``policy.pt`` (TorchScript: obs normaliser + deterministic actor,
-``(N, 38) -> (N, 5)`` normalised actions), ``model.pt`` (rsl-rl checkpoint), ``config.yaml``
-(this config and the resolved rsl-rl config), ``command.txt``, ``figures.json`` (curves, budget,
-final figures) and ``training_curve.png``.
+``(N, 38) -> (N, 5)`` normalised actions; with ``--obs masked_depth``
+``(N, 26), [(N, 1, H, W)] -> (N, 5)``, see ``vec_env.masked_depth_groups``), ``model.pt`` (rsl-rl
+checkpoint), ``config.yaml`` (this config and the resolved rsl-rl config), ``command.txt``,
+``figures.json`` (curves, budget, final figures) and ``training_curve.png``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from quadwbg_ms.reach import GORMConfig, ReachabilityMap, RMConfig, load_or_buil
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
 from quadwbg_ms.rl.planner_rewards import GORMRewardWeights, VBCRewardWeights
 from quadwbg_ms.rl.run_files import load_policy, plain
-from quadwbg_ms.rl.vec_env import PlannerVecEnv
+from quadwbg_ms.rl.vec_env import OBS_GROUPS, PlannerVecEnv
 
 logger = logging.getLogger(__name__)
 FORMAT_VERSION = 1
@@ -52,6 +53,10 @@ class PPOConfig:
     """Initial std of the Gaussian action distribution (normalised action units)."""
     hidden_dims: tuple[int, ...] = (128, 64)
     """Actor and critic MLP hidden layers."""
+    cnn_channels: tuple[int, ...] = (8, 16, 16)
+    """With ``obs="masked_depth"``: output channels of the actor's depth encoder (one conv layer each)."""
+    cnn_kernels: tuple[int, ...] = (5, 3, 3)
+    cnn_strides: tuple[int, ...] = (2, 2, 2)
 
 
 @dataclass
@@ -60,6 +65,10 @@ class TrainPlannerConfig:
 
     reward: Literal["gorm", "vbc"] = "gorm"
     """Reward set: GORM (paper) or VBC approach/assistant terms (the "w/o GORM" ablation)."""
+    obs: Literal["pose", "masked_depth"] = "pose"
+    """Actor input: the target grasp pose (paper, 38-D) or the masked wrist depth image plus the 26-D
+    proprioception (the paper's masked-depth ablation, trained with ``--reward vbc``); the critic of
+    the masked-depth policy sees the 38-D observation."""
     num_envs: int = 2048
     """Parallel twin envs."""
     iterations: int = 300
@@ -89,14 +98,19 @@ def rsl_rl_config(cfg: TrainPlannerConfig) -> dict:
     """The rsl-rl runner config for ``cfg``."""
     p = cfg.ppo
     mlp = dict(class_name="MLPModel", hidden_dims=list(p.hidden_dims), activation="elu", obs_normalization=True)
+    actor = dict(mlp)
+    if cfg.obs == "masked_depth":
+        actor.update(class_name="CNNModel", cnn_cfg=dict(
+            output_channels=list(p.cnn_channels), kernel_size=list(p.cnn_kernels), stride=list(p.cnn_strides),
+            activation="elu", flatten=True))
     return dict(
         num_steps_per_env=p.num_steps_per_env, save_interval=10**9, check_for_nan=True,
-        obs_groups={"actor": ["policy"], "critic": ["policy"]},
+        obs_groups=OBS_GROUPS[cfg.obs],
         algorithm=dict(class_name="PPO", learning_rate=p.learning_rate, num_learning_epochs=p.num_learning_epochs,
                        num_mini_batches=p.num_mini_batches, clip_param=p.clip_param, gamma=p.gamma, lam=p.lam,
                        value_loss_coef=1.0, entropy_coef=p.entropy_coef, max_grad_norm=p.max_grad_norm,
                        use_clipped_value_loss=True, schedule="adaptive", desired_kl=p.desired_kl),
-        actor=dict(mlp, distribution_cfg=dict(class_name="GaussianDistribution", init_std=p.init_noise_std)),
+        actor=dict(actor, distribution_cfg=dict(class_name="GaussianDistribution", init_std=p.init_noise_std)),
         critic=dict(mlp),
     )
 
@@ -137,7 +151,8 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rm = rm if rm is not None else load_or_build(RMConfig(), progress=False)
-    env_cfg = PlannerEnvConfig(num_envs=cfg.num_envs, reward=cfg.reward, pool_size=cfg.pool_size, seed=cfg.seed,
+    env_cfg = PlannerEnvConfig(num_envs=cfg.num_envs, reward=cfg.reward, obs=cfg.obs, pool_size=cfg.pool_size,
+                               seed=cfg.seed,
                                gorm_selection=cfg.gorm_selection,
                                gorm=GORMConfig(num_candidates=cfg.gorm_candidates),
                                gorm_weights=GORMRewardWeights(support_collision=cfg.support_collision_weight),
@@ -181,7 +196,7 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
         "iterations", "num_envs", "env_steps_high_level", "train_wall_s", "seed", "gorm_selection",
         "gorm_candidates")}] if previous else []
     figures = dict(
-        format_version=FORMAT_VERSION, reward=cfg.reward, iterations=total_it, num_envs=cfg.num_envs,
+        format_version=FORMAT_VERSION, reward=cfg.reward, obs=cfg.obs, iterations=total_it, num_envs=cfg.num_envs,
         env_steps_high_level=steps, env_steps_control=steps * 8, train_wall_s=round(train_s, 1),
         setup_wall_s=round(setup_s, 1), torch_threads=cfg.num_threads, seed=cfg.seed,
         stages=stage + 1, resumed_from=str(cfg.resume) if cfg.resume else None,

@@ -7,10 +7,23 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from quadwbg_ms.rl.planner_env import PlannerTwinEnv
+from quadwbg_ms.rl.planner_obs import OBS_SLICES
+
+OBS_GROUPS = {"pose": {"actor": ["policy"], "critic": ["policy"]},
+              "masked_depth": {"actor": ["policy", "depth"], "critic": ["critic"]}}
+"""rsl-rl ``obs_groups`` per observation kind. The masked-depth critic sees the full 38-D observation
+(target pose included: an asymmetric actor-critic; only the actor is exported and run)."""
+
+
+def masked_depth_groups(obs: torch.Tensor, depth: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The masked-depth policy's groups: ``policy`` = the 38-D observation without the target pose
+    (gravity, joints, last action: 26-D), ``depth`` = the image (E, 1, H, W), ``critic`` = the 38-D."""
+    return {"policy": obs[:, OBS_SLICES["gravity"].start:], "depth": depth, "critic": obs}
 
 
 class PlannerVecEnv(VecEnv):
-    """Exposes the twin planner env to rsl-rl: one observation group ``policy`` (38-D) for actor and critic.
+    """Exposes the twin planner env to rsl-rl: one observation group ``policy`` (38-D) for actor and
+    critic, or with ``obs="masked_depth"`` the groups of :func:`masked_depth_groups`.
 
     The episode clock is ``episode_length_buf`` (rsl-rl may randomise it at the start of learning
     to spread the resets); the wrapped env's own counter is kept in sync with it.
@@ -34,6 +47,8 @@ class PlannerVecEnv(VecEnv):
         self.env.episode_length = value.to(torch.long)
 
     def get_observations(self) -> TensorDict:
+        if self.env.config.obs == "masked_depth":
+            return TensorDict(masked_depth_groups(self._obs, self.env.masked_depth()), batch_size=[self.num_envs])
         return TensorDict({"policy": self._obs}, batch_size=[self.num_envs])
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
@@ -43,4 +58,4 @@ class PlannerVecEnv(VecEnv):
                                                                           log=extras["log"])
 
 
-__all__ = ["PlannerVecEnv"]
+__all__ = ["OBS_GROUPS", "PlannerVecEnv", "masked_depth_groups"]

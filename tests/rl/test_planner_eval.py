@@ -15,6 +15,12 @@ def test_reach_eval_twin_only_writes_the_table(tmp_path, capsys):
     # the object starts 1.5-3 m away, out of the arm's reach: standing still reaches nothing
     assert set(fig) == {"0.0", "0.75"} and all(v < 5.0 for v in fig.values())
     assert "paper: gorm" in capsys.readouterr().out
+    from quadwbg_ms.eval.report_html import reach_table
+
+    header, rows = reach_table(saved)  # the report's table: our rows, then the paper's
+    assert header == ["policy", "0.00 m", "0.75 m"]
+    assert rows[0][0] == "twin: stand_still (n=8)" and rows[0][1] == f"{fig['0.0']:.1f}"
+    assert ["paper: gorm", "91.6", "79.4"] in rows and ["paper: masked_depth", "32.7", "37.4"] in rows
 
 
 def test_upper_bound_is_a_reachability_and_bounds_standing_still():
@@ -23,3 +29,29 @@ def test_upper_bound_is_a_reachability_and_bounds_standing_still():
     ub = reachability_upper_bound(0.0, targets=4, proposals=512)
     # floor cups always have a feasible base pose (GORM docstring); the best is well above the threshold
     assert 0.65 <= ub["mean"] <= 1.0 and ub["targets"] == 4
+
+
+def test_maniskill_shards_merge_in_seed_order(monkeypatch, tmp_path):
+    """The ManiSkill table splits each policy and height into seed shards and merges them back in order
+    (the episodes are replaced by a function of the seed: this checks the bookkeeping only)."""
+    from quadwbg_ms.eval import reach_eval
+
+    def fake(policy, height, trials, seed, rm):
+        values = [0.01 * (s % 7) + height for s in range(seed, seed + trials)]
+        return reach_eval._summary(values, list(range(seed, seed + trials)), 0.0)
+
+    monkeypatch.setattr(reach_eval, "maniskill_reachability", fake)
+    monkeypatch.setattr(reach_eval, "MANISKILL_SHARD_TRIALS", 2)
+    table = reach_eval.maniskill_table(("stand_still",), (0.0, 0.3), trials=5, seed=10, checkpoints=tmp_path,
+                                       backend="serial")
+    cell = table["stand_still"]["0.3"]
+    assert cell["seeds"] == [10, 11, 12, 13, 14] and cell["trials"] == 5
+    assert cell["values"] == [0.01 * (s % 7) + 0.3 for s in range(10, 15)]
+    assert abs(cell["mean"] - sum(cell["values"]) / 5) < 1e-6
+
+
+def test_unknown_planner_is_a_clear_error(tmp_path):
+    import pytest
+
+    with pytest.raises(ValueError, match="planner_nosuch"):
+        run(tmp_path, trials=2, heights=(0.0,), policies=("nosuch",), maniskill_trials=0)
