@@ -11,7 +11,8 @@ pose ``B``, the body-frame waypoints are
 ``P`` is solved by batched DLS IK (:func:`quadwbg_ms.reach.solve_ik_batch`) from several seeds
 (the current arm, the ready pose, fixed spreads), then each line is followed by IK warm-started
 from the previous waypoint, so the arm's solution branch stays continuous. Every configuration,
-and ``path_samples`` joint-space samples of the move from the current arm to ``P``, is checked
+the solved waypoints of the lift line, and ``path_samples`` joint-space samples of the move from
+the current arm to ``P``, is checked
 with the reach module's sphere model: arm vs body boxes and gripper vs upper arm
 (:class:`~quadwbg_ms.reach.BodyCollisionModel`), arm spheres vs the supports and the floor
 (:class:`~quadwbg_ms.reach.SupportBoxes`). mplib 0.1.1 (ManiSkill's pin) segfaults while loading
@@ -96,6 +97,9 @@ class PlannerConfig:
     """Largest joint change between consecutive line waypoints (larger = branch switch)."""
     support_margin_m: float = 0.0
     """Clearance of the arm spheres from the supports and the floor (m)."""
+    check_lift: bool = True
+    """Also collision-check the solved waypoints of the lift line (the executor checks every command it
+    sends and stops on a hit: a lift through the body model had stopped held bowls)."""
 
 
 @dataclass
@@ -255,8 +259,12 @@ class GraspPlanner:
             q_l, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1], c.lift_ik)  # upright, else tilted
             q_lift_all[ei, ki, si], lift_ok_all[ei, ki, si] = q_l, ok_l
             need = int(torch.searchsorted(lift_h, torch.tensor(c.min_lift_m, dtype=dt)).clamp(max=len(lift_h) - 1))
+            ok_l_all = ok_l
             ok_a, ok_l = ok_a[:, -1], ok_l[:, need]
             hit = self.in_collision(q_line, base_world[ei], _rows(supports, ei)).any(-1)
+            # the lift the executor will follow (every solved waypoint; its commands are checked too)
+            if c.check_lift:
+                hit |= (self.in_collision(q_l, base_world[ei], _rows(supports, ei)) & ok_l_all).any(-1)
             path = q_now[ei, None] + (q_pre[ei, ki, si] - q_now[ei])[:, None] * torch.linspace(
                 0, 1, c.path_samples, dtype=dt)[:, None]  # (M, P, 6)
             hit |= self.in_collision(path, base_world[ei], _rows(supports, ei)).any(-1)

@@ -1,0 +1,120 @@
+"""The oracle pick-up run's pieces that need no simulator: rim targets, the centre estimate, the trial log."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from quadwbg_ms.eval.pickup_oracle import (
+    OracleTrialRunner,
+    PickupOracleConfig,
+    _oracle_targets,
+    oracle_variants,
+)
+
+DT = torch.float64
+
+
+def test_rim_target_sits_on_the_near_rim_closing_radially():
+    centre = torch.tensor([2.0, 1.0, 0.78], dtype=DT)
+    targets = dict(_oracle_targets(centre, torch.tensor([0.0, 1.0, 0.5]), 0.03, rim_radius_m=0.077))
+    assert list(targets) == ["top_centre", "side_centre", "top", "rim"]
+    rim = targets["rim"]
+    assert torch.allclose(rim[:3, 3], torch.tensor([2.0 - 0.077, 1.0, 0.78 + 0.015], dtype=DT))  # robot side
+    assert torch.allclose(rim[:3, 0], torch.tensor([0.0, 0.0, -1.0], dtype=DT))  # top-down
+    assert abs(float(rim[0, 1])) == pytest.approx(1.0)  # closing along the radius (world x here)
+    assert float(torch.linalg.det(rim[:3, :3])) == pytest.approx(1.0)
+    variants = oracle_variants("rim", rim, centre[:2])
+    assert variants.shape == (5, 4, 4)
+    radius = torch.linalg.norm(variants[:, :2, 3] - centre[:2], dim=-1)
+    assert torch.allclose(radius, torch.full((5,), 0.077, dtype=DT))  # moved along the rim
+    radial = (variants[:, :2, 3] - centre[:2]) / radius[:, None]
+    assert torch.allclose((variants[:, :2, 1] * radial).sum(-1).abs(), torch.ones(5, dtype=DT))  # still radial
+    assert torch.allclose(variants[:, 2, 3], rim[2, 3].expand(5))
+    assert "rim" not in dict(_oracle_targets(centre, torch.tensor([0.0, 1.0, 0.5]), 0.03))
+
+
+def _runner_with_cloud(points: np.ndarray, support_top_m: float | None) -> OracleTrialRunner:
+    runner = object.__new__(OracleTrialRunner)  # no RMs or perception needed for the estimate
+    runner.cfg = PickupOracleConfig()
+    runner.perception = SimpleNamespace(last_output=SimpleNamespace(object_points=points, grasps=[]))
+    runner._frame_T, runner._frame_base, runner._fresh = np.eye(4), torch.eye(4, dtype=DT)[None], True
+    runner._support_top_m = support_top_m
+    return runner
+
+
+def test_centre_estimate_takes_the_bottom_from_the_support():
+    """Seen from above, the lowest seen point of a can is well above its bottom; the support's top is not."""
+    pts = np.array([[0.0, 0.0, 0.10], [0.02, 0.0, 0.20], [0.0, 0.02, 0.25]])
+    _, target, centre = _runner_with_cloud(pts, None)._grasps_world()
+    assert float(centre[2]) == pytest.approx(0.175)
+    assert torch.allclose(target, torch.as_tensor(pts.mean(0)))
+    runner = _runner_with_cloud(pts, 0.0)
+    _, _, centre = runner._grasps_world()
+    assert float(centre[2]) == pytest.approx(0.125)
+    runner.cfg = PickupOracleConfig(centre_xy="mean")
+    _, _, centre = runner._grasps_world()
+    assert float(centre[0]) == pytest.approx(pts[:, 0].mean())
+
+
+def test_box_centre_is_the_middle_of_the_top_view_rectangle():
+    """An L of points (a dense body, a sparse handle), turned and shifted: the rectangle's middle is the
+    bounding-box centre, the points' mean is pulled towards the body."""
+    import math
+
+    from quadwbg_ms.eval.pickup_oracle import box_centre_xy
+
+    body = [(x, y, 0.0) for x in np.linspace(0, 0.2, 40) for y in np.linspace(0, 0.06, 12)]
+    handle = [(x, y, 0.0) for x in np.linspace(0.02, 0.06, 5) for y in np.linspace(0.06, 0.18, 6)]
+    c, s = math.cos(0.5), math.sin(0.5)
+    rot = torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=DT)
+    shift = torch.tensor([1.0, 2.0, 0.0], dtype=DT)
+    pts = torch.tensor(body + handle, dtype=DT) @ rot.T + shift
+    true = (torch.tensor([0.1, 0.09, 0.0], dtype=DT) @ rot.T + shift)[:2]
+    assert torch.allclose(box_centre_xy(pts), true, atol=1e-6)
+    assert float(torch.linalg.norm(pts.mean(0)[:2] - true)) > 0.03
+
+
+def test_earlier_placements_list_only_the_attempts_before_the_result():
+    runner = object.__new__(OracleTrialRunner)
+    runner.cfg = PickupOracleConfig(max_placements=2)
+    u = SimpleNamespace(object_instance=["apple"])
+    env = SimpleNamespace(reset=lambda seed: None, unwrapped=u)
+    base = torch.eye(4, dtype=DT)[None]
+    runner.settle_object = lambda u: 100
+    runner.base_choices = lambda u, h, gen, supports: [dict(base=base)]
+    runner.place_at = lambda u, choice: dict(gorm_target="top_centre")
+    seen = []
+
+    def next_base(choices, tried, supports, grasps):
+        seen.append(grasps)
+        return dict(base=base + 0.2)
+
+    runner._next_base = next_base
+    outcomes = iter(["unreachable", "no_grasp"])
+    runner._attempt = lambda u, rec, h, t0: (dict(rec, outcome=next(outcomes)), torch.zeros(3, 4, 4))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("quadwbg_ms.eval.pickup_oracle._support_boxes", lambda u, h: None)
+        rec = runner.run_trial(env, 7, 0.0)
+    assert rec["outcome"] == "no_grasp" and rec["placement"] == 2
+    assert [e["outcome"] for e in rec["earlier_placements"]] == ["unreachable"]  # not the final attempt again
+    assert len(seen) == 1 and seen[0].shape == (3, 4, 4)  # the next base saw the first attempt's candidates
+    assert rec["outcome_grasped"] == "no_grasp"
+
+
+def test_deeper_copies_only_for_top_down_grasps_above_the_centre():
+    from quadwbg_ms.eval.pickup_oracle import with_deeper_copies
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    side = torch.eye(3, dtype=DT)
+    grasps = torch.stack([make_pose(down, torch.tensor([0.0, 0.0, 0.23], dtype=DT)),  # top of a tall can
+                          make_pose(side, torch.tensor([0.0, 0.0, 0.12], dtype=DT)),  # side grasp
+                          make_pose(down, torch.tensor([0.0, 0.0, 0.13], dtype=DT))])  # ball top-down at its equator
+    out = with_deeper_copies(grasps, torch.tensor([0.0, 0.0, 0.125], dtype=DT), (0.03,))
+    assert [round(float(z), 3) for z in out[:, 2, 3]] == [0.2, 0.23, 0.12, 0.13]
+    assert torch.equal(out[1:], grasps)
+    assert torch.equal(with_deeper_copies(grasps, torch.zeros(3, dtype=DT), ()), grasps)
