@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -123,6 +124,7 @@ class Perception:
         """The latest grasps came from the silhouette solid (a see-through target)."""
         self.last_output: PerceptionOutput | None = None
         """Full output of the latest ``reset`` / ``step``."""
+        self._stereo_cache: tuple[Frame, np.ndarray] | None = None
 
     @property
     def initialised(self) -> bool:
@@ -187,6 +189,70 @@ class Perception:
             raise TargetOutOfViewError(f"the expected target covers {int(mask.sum())} px in view (< {min_pixels})")
         return self.reset(frame, Annotation.from_mask(mask.astype(bool), view="depth"))
 
+    def reacquire_in_region(self, frame: Frame, region: np.ndarray,
+                            accept: Callable[[np.ndarray], np.ndarray], min_pixels: int = 8,
+                            max_outside_region: float = 0.2, min_kept: float = 0.7) -> np.ndarray | None:
+        """Restart tracking on the pixels of a candidate image region whose stereo points pass a rule.
+
+        The caller knows roughly where a lost target stands (e.g. a cylinder around its first cloud in
+        the world) and gives that as ``region`` (the image area it covers) and ``accept`` (which
+        back-projected points lie inside it). The accepted pixels miss the target's depth holes and its
+        bottom, so GrabCut in their box grown by half its size completes them; the grown mask is kept
+        when at most ``max_outside_region`` of it lies outside ``region`` and it keeps ``min_kept`` of
+        the accepted pixels, else the accepted pixels themselves start the tracker. Masks only (no grasp
+        detection); the frame's stereo match is computed once and reused by the restart.
+
+        Args:
+            frame: the current frame.
+            region: where the target may be in the depth view. Shape: (H, W) bool.
+            accept: rule on stereo points of the region (IR-left camera frame). Shape: (N, 3) -> (N,) bool.
+            min_pixels: fewest accepted pixels for a restart.
+            max_outside_region: share of the grown mask allowed outside ``region``.
+            min_kept: share of the accepted pixels the grown mask must keep.
+
+        Returns:
+            The new mask (depth view), or None when fewer than ``min_pixels`` pixels passed (nothing is
+            restarted; e.g. a transparent target without depth: the caller may fall back to
+            :meth:`reacquire`).
+
+        Raises:
+            TargetOutOfViewError: ``region`` is empty (checked before the stereo match).
+        """
+        import cv2
+
+        from .errors import PerceptionError
+
+        region = np.asarray(region, dtype=bool)
+        if not region.any():
+            raise TargetOutOfViewError("the expected target is out of view")
+        depth = self._stereo_depth(frame)
+        valid = region & np.isfinite(depth) & (depth > 0)
+        vs, us = np.nonzero(valid)
+        inside = np.asarray(accept(backproject_depth(depth, frame.K_ir, valid)), dtype=bool)
+        mask = np.zeros(region.shape, np.uint8)
+        mask[vs[inside], us[inside]] = 1
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+        if int(mask.sum()) < min_pixels:
+            return None
+        h, w = mask.shape
+        vs, us = np.nonzero(mask)
+        pu, pv = max(2, (us.max() - us.min()) // 2), max(2, (vs.max() - vs.min()) // 2)
+        box = (max(us.min() - pu, 0), max(vs.min() - pv, 0), min(us.max() + pu, w - 1), min(vs.max() + pv, h - 1))
+        config, self.config = self.config, replace(self.config, detect_grasps=False)
+        try:
+            try:
+                grown, _ = self.reset(frame, Annotation.from_box(box, view="depth"))
+                grown = grown.astype(bool)
+                ok = ((grown & ~region).sum() <= max_outside_region * grown.sum()
+                      and (grown & mask).sum() >= min_kept * mask.sum())
+            except PerceptionError:
+                ok = False
+            if not ok:
+                grown, _ = self.reset(frame, Annotation.from_mask(mask, view="depth"))
+        finally:
+            self.config = config
+        return grown
+
     def step(self, frame: Frame) -> tuple[np.ndarray, GraspGroup]:
         """Track the target into a new frame and detect grasps on it.
 
@@ -224,10 +290,7 @@ class Perception:
     def _depth_and_registration(self, frame: Frame, timings: dict[str, float]):
         frame.validate()
         t0 = time.perf_counter()
-        if frame.depth_m is not None:
-            depth = np.asarray(frame.depth_m, dtype=np.float32)
-        else:
-            depth = self.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
+        depth = self._stereo_depth(frame)
         t1 = time.perf_counter()
         maps = registration_maps(depth, frame.K_ir, frame.K_rgb, frame.T_rgb_from_irleft)
         rgb_ir = maps.warp_image(frame.rgb)
@@ -237,6 +300,16 @@ class Perception:
         timings["stereo"] = 1e3 * (t1 - t0)
         timings["registration"] = 1e3 * (t2 - t1)
         return depth, rgb_ir, maps
+
+    def _stereo_depth(self, frame: Frame) -> np.ndarray:
+        """The frame's depth (its own, else the stereo match), computed once per frame object."""
+        if frame.depth_m is not None:
+            return np.asarray(frame.depth_m, dtype=np.float32)
+        if self._stereo_cache is not None and self._stereo_cache[0] is frame:
+            return self._stereo_cache[1]
+        depth = self.stereo.compute(frame.ir_left, frame.ir_right, frame.K_ir, frame.baseline_m).depth_m
+        self._stereo_cache = (frame, depth)
+        return depth
 
     def _finish(self, frame: Frame, mask: np.ndarray, depth: np.ndarray, rgb_ir: np.ndarray,
                 timings: dict[str, float]) -> tuple[np.ndarray, GraspGroup]:

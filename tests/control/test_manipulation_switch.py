@@ -84,3 +84,18 @@ def test_works_with_a_real_reachability_map(tmp_path):
     poses[1, :3, 3] = torch.tensor([2.0, 0.0, 0.0])
     sw = PhaseSwitch(2, rm, SwitchConfig(reachability_threshold=0.3))
     assert sw.update(poses).tolist() == [True, False]
+
+
+def test_gate_command_holds_the_measured_posture_when_given():
+    sw = PhaseSwitch(2, XReach(), SwitchConfig(reachability_threshold=0.5))
+    cmd = torch.tensor([[0.8, 0.0, 0.3, 0.30, 0.35], [0.4, -0.2, -0.1, 0.50, 0.1]])
+    posture = torch.tensor([[0.39, 0.20], [0.45, 0.0]])
+    assert torch.equal(sw.gate_command(cmd, posture), cmd)  # tracking: the posture is not used
+    sw.update(_poses([0.9, 0.1]))
+    out = sw.gate_command(cmd, posture)
+    assert out[0].tolist() == pytest.approx([0.0, 0.0, 0.0, 0.39, 0.20])  # held where the body is
+    assert torch.equal(out[1], cmd[1])
+    later = sw.gate_command(cmd, torch.tensor([[0.30, 0.35], [0.45, 0.0]]))
+    assert later[0].tolist() == pytest.approx([0.0, 0.0, 0.0, 0.39, 0.20])  # latched at the switch step
+    sw.reset(torch.tensor([True, False]))  # released (nothing plannable): the planner's command again
+    assert torch.equal(sw.gate_command(cmd, posture)[0], cmd[0])

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 import torch
 
 from quadwbg_ms.eval.pickup_planner import REASONS, PickupPlannerConfig, run, top_down_target
+from quadwbg_ms.eval.pickup_planner_trial import _motion, _posture
+from quadwbg_ms.reach.so3 import make_pose, rot_z
 
 
 def test_top_down_target_is_a_rotation_pointing_down():
@@ -29,6 +32,8 @@ def test_short_episode_records_an_outcome_and_resumes(tmp_path):
     record = json.loads(lines[0])
     assert record["outcome"] in ("success",) + REASONS
     assert record["planner"] == "gorm" and record["high_level_steps"] <= 12
+    assert record["outcome_tcp_distance"] == record["outcome"] and "outcome_grasped" in record  # every record
+    assert 10 <= record["object_settle_steps"] <= cfg.object_settle_steps and isinstance(record["plan_attempts"], list)
     trace = record["trace"]
     n = record["high_level_steps"]
     assert 2 * (n - 1) <= len(trace) <= 2 * n  # two frames per high-level step (none after the switch)
@@ -43,6 +48,18 @@ def test_short_episode_records_an_outcome_and_resumes(tmp_path):
     assert len((tmp_path / "pickup_trials.jsonl").read_text().splitlines()) == 1
 
 
+def test_posture_and_motion_of_body_poses():
+    pitch = 0.3  # nose down: the body's x axis points below the horizon
+    rot = torch.tensor([[math.cos(pitch), 0.0, math.sin(pitch)], [0.0, 1.0, 0.0],
+                        [-math.sin(pitch), 0.0, math.cos(pitch)]], dtype=torch.float64)
+    pose = make_pose(rot, torch.tensor([1.0, 2.0, 0.42], dtype=torch.float64))
+    assert _posture(pose[None])[0].tolist() == pytest.approx([0.42, pitch])
+    moved = make_pose(rot_z(torch.tensor(0.25, dtype=torch.float64)) @ rot,
+                      torch.tensor([1.3, 2.4, 0.42], dtype=torch.float64))
+    dist, angle = _motion(pose, moved)
+    assert dist == pytest.approx(0.5) and angle == pytest.approx(0.25, abs=1e-6)
+
+
 def test_bad_input(tmp_path):
     with pytest.raises(ValueError, match="unknown planner"):
         run(tmp_path, 1, planners=("nope",))
@@ -50,6 +67,8 @@ def test_bad_input(tmp_path):
         run(tmp_path, 1, workers=0)
     with pytest.raises(ValueError, match="reacquire_from"):
         run(tmp_path, 1, config=PickupPlannerConfig(reacquire_from="nope"))
+    with pytest.raises(ValueError, match="grasp_start"):
+        run(tmp_path, 1, config=PickupPlannerConfig(grasp_start="nope"))
 
 
 @pytest.mark.slow

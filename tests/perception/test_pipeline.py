@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from quadwbg_ms.perception import (
     Annotation,
@@ -115,3 +116,37 @@ def test_reacquire_from_expected_points_after_a_loss(cylinder_trajectory):
         p.reacquire(view.frame, pts + np.array([5.0, 0.0, 0.0]))  # far outside the image
     with pytest.raises(TargetOutOfViewError):
         p.reacquire(view.frame, -pts)  # behind the camera
+
+
+def test_reacquire_in_region_restarts_on_the_accepted_pixels_with_one_stereo_match(cylinder_view):
+    """A lost target re-acquired from a candidate region and a point rule (within 1 cm of the target's
+    ideal cloud): the new mask covers the target, the tracker runs again, and the frame's stereo match
+    is computed once for the rule and the restart."""
+    view = cylinder_view
+    true = view.seg_gt == TARGET_ID
+    v, u = np.nonzero(true)
+    z = view.depth_gt_m[v, u]
+    K = view.frame.K_ir
+    pts = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], 1)
+    tree = cKDTree(pts)
+    region = np.zeros_like(true)
+    region[max(v.min() - 15, 0):v.max() + 15, max(u.min() - 15, 0):u.max() + 15] = True
+    p = Perception()
+    calls = []
+    compute = p.stereo.compute
+    p.stereo.compute = lambda *a, **k: calls.append(1) or compute(*a, **k)
+    mask = p.reacquire_in_region(view.frame, region, lambda q: tree.query(q)[0] <= 0.01)
+    assert mask is not None and p.initialised
+    assert mask_iou(mask, true) > 0.9 and not (mask & ~region).any()
+    assert len(calls) == 1
+    p.step(view.frame)  # tracking goes on from the new mask
+    assert mask_iou(p.last_output.mask, true) > 0.9
+
+
+def test_reacquire_in_region_without_accepted_pixels_or_region(cylinder_view):
+    p = Perception()
+    region = np.ones(cylinder_view.seg_gt.shape, bool)
+    assert p.reacquire_in_region(cylinder_view.frame, region, lambda q: np.zeros(len(q), bool)) is None
+    assert not p.initialised
+    with pytest.raises(TargetOutOfViewError):
+        p.reacquire_in_region(cylinder_view.frame, np.zeros_like(region), lambda q: np.ones(len(q), bool))

@@ -4,8 +4,9 @@ At every planning (high-level) step the reachability of the selected grasp pose,
 the body frame, is read from the TCP reachability map. Once it reaches the threshold for
 ``confirm_steps`` consecutive planning steps the env latches into the grasping phase, and the
 high-level 5D command is gated: velocities zeroed, height and pitch frozen at the values of the
-switch step, so the body stands still while the arm grasps. ``reset(mask)`` returns envs to
-tracking (partial resets).
+switch step (the command's, or the measured posture passed to :meth:`PhaseSwitch.gate_command`),
+so the body stands still while the arm grasps. ``reset(mask)`` returns envs to tracking (partial
+resets; also to release a switch when nothing is plannable from where the body stopped).
 """
 
 from __future__ import annotations
@@ -108,16 +109,28 @@ class PhaseSwitch:
         self.phase[switched] = int(Phase.GRASPING)
         return switched
 
-    def gate_command(self, command: torch.Tensor) -> torch.Tensor:
+    def gate_command(self, command: torch.Tensor, posture: torch.Tensor | None = None) -> torch.Tensor:
         """The high-level command with grasping envs held still. Shape: (N, 5) -> (N, 5).
 
         Envs that are tracking pass through; for grasping envs the velocity entries are zero and
-        the posture entries are the ones of the first command gated after their switch.
+        the posture entries are held at their values of the first command gated after the switch,
+        or at ``posture`` of that step when given.
+
+        Args:
+            command: the planner's command. Shape: (N, 5).
+            posture: the measured body posture (the ``posture_dims`` entries: height, pitch) to hold
+                for envs switching now; None: the command's own entries. The body follows a command
+                with a lag, so at the switch it has not reached the commanded posture yet: holding the
+                command's posture moves it on after the switch (a body at 0.39 m commanded to 0.30 m
+                sank 7 cm under an arm that had planned from 0.39 m). Shape: (N, len(posture_dims)).
         """
         if self.held_command is None:
             self.held_command = command.detach().clone()
         newly = self.grasping & ~self._gated
         self.held_command[newly] = command[newly].detach()
+        if posture is not None:
+            for i, d in enumerate(self.config.posture_dims):
+                self.held_command[newly, d] = posture[newly, i].to(self.held_command)
         self._gated = self.grasping.clone()
         out = command.clone()
         g = self.grasping
