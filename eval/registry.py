@@ -149,8 +149,8 @@ class ReachEval:
     """Trials per height and policy on QuadWBG-PickUp-v1 (base_5d); ~3 s each on CPU."""
     heights: tuple[float, ...] = (0.0, 0.3, 0.75, 1.0)
     """Support heights of the Cup (floor, box, table, shelf)."""
-    policies: tuple[str, ...] = ("gorm", "vbc")
-    """Shipped planners (assets/checkpoints/planner_<name>)."""
+    policies: tuple[str, ...] = ("gorm", "vbc", "masked_depth")
+    """Shipped planners (assets/checkpoints/planner_<name>): GORM, w/o GORM (VBC reward), masked depth."""
     seed: int = 0
     """First seed."""
     checkpoints_dir: Path | None = None
