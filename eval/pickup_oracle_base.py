@@ -45,6 +45,21 @@ def _step(u, legs: torch.Tensor, arm: torch.Tensor, fingers: float) -> None:
     step_without_obs(u, torch.cat([legs.float().reshape(-1), arm.float().reshape(-1), torch.tensor([float(fingers)])]))
 
 
+def settle_until_still(u, step, max_steps: int, min_steps: int = 0) -> int:
+    """Calls ``step()`` until the task's object is at rest (10 consecutive steps under 5 mm/s and
+    0.05 rad/s, after at least ``min_steps``; at most ``max_steps``), then records its rest height
+    again (``PickUpEnv.record_rest_height``). Returns the steps taken."""
+    still, steps = 0, 0
+    while steps < max_steps and (still < 10 or steps < min_steps):
+        step()
+        steps += 1
+        slow = float(torch.linalg.norm(u.object.linear_velocity[0])) < 0.005 and \
+            float(torch.linalg.norm(u.object.angular_velocity[0])) < 0.05
+        still = still + 1 if slow else 0
+    u.record_rest_height()
+    return steps
+
+
 def _standable(height_m: torch.Tensor, pitch_rad: torch.Tensor, margin_rad: float = 0.02) -> torch.Tensor:
     """Body heights / pitches inside the leg workspace (:func:`quadwbg_ms.control.commands.pitch_limit_rad`
     plus ``margin_rad``). Shape: (K,), (K,) -> (K,) bool."""
@@ -255,12 +270,5 @@ class BasePlacement:
         kf = u.agent.keyframe_qpos("stand")
         legs = kf[u.agent.joint_indices(spec.LEG_JOINT_NAMES).cpu()]
         arm = kf[u.agent.joint_indices(spec.ARM_JOINT_NAMES).cpu()]
-        still, steps = 0, 0
-        while steps < self.cfg.object_settle_steps and (still < 10 or steps < self.cfg.min_object_settle_steps):
-            _step(u, legs, arm, spec.GRIPPER.max_opening_m / 2)
-            steps += 1
-            slow = float(torch.linalg.norm(u.object.linear_velocity[0])) < 0.005 and \
-                float(torch.linalg.norm(u.object.angular_velocity[0])) < 0.05
-            still = still + 1 if slow else 0
-        u.record_rest_height()
-        return steps
+        return settle_until_still(u, lambda: _step(u, legs, arm, spec.GRIPPER.max_opening_m / 2),
+                                  self.cfg.object_settle_steps, self.cfg.min_object_settle_steps)

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from quadwbg_ms.eval.pickup_oracle import DT, OracleTrialRunner, _pose_from_raw, _support_boxes
+from quadwbg_ms.eval.pickup_oracle_base import settle_until_still
 from quadwbg_ms.eval.pickup_planner import PickupPlannerConfig, top_down_target
 from quadwbg_ms.eval.pickup_reacquire import TargetAnchor
 
@@ -79,15 +80,8 @@ class PlannerTrialRunner(OracleTrialRunner):
 
         arm = u.agent.robot.get_qpos()[0, u.agent.joint_indices(spec.ARM_JOINT_NAMES)].cpu().float()
         action = torch.cat([NOMINAL_COMMAND.float().reshape(5), arm, torch.tensor([spec.GRIPPER.max_opening_m / 2])])
-        still, steps = 0, 0
-        while steps < self.cfg.object_settle_steps and still < 10:
-            step_without_obs(u, action)
-            steps += 1
-            slow = float(torch.linalg.norm(u.object.linear_velocity[0])) < 0.005 and \
-                float(torch.linalg.norm(u.object.angular_velocity[0])) < 0.05
-            still = still + 1 if slow else 0
-        u.record_rest_height()
-        return steps
+        # no minimum wait here (the oracle's min_object_settle_steps): the benchmark was measured without it
+        return settle_until_still(u, lambda: step_without_obs(u, action), self.cfg.object_settle_steps)
 
     # ------------------------------------------------------------------ perception
     def _perceive(self, u, obs, base) -> str:
