@@ -113,6 +113,11 @@ class PickupEval:
     checkpoints_dir: Path | None = None
     """Folder holding ``planner_<name>/`` (default: the shipped ``assets/checkpoints``), e.g. your
     own ``quadwbg train planner --out`` folders side by side."""
+    grasp_start: str = "rest"
+    """Planner runs: plan the grasp once the body is at rest after the switch (``rest``) or at once from
+    the moving body (``switch``, the rule before session 6)."""
+    max_replans: int = 2
+    """Planner runs: times the switch is released and re-tested when nothing is plannable from rest."""
 
 
 def _pickup(cfg: PickupEval) -> None:
@@ -121,13 +126,16 @@ def _pickup(cfg: PickupEval) -> None:
 
         run(cfg.out, cfg.trials_per_object, categories=cfg.categories or None, heights=cfg.heights, seed=cfg.seed)
         return
-    from quadwbg_ms.eval.pickup_planner import PLANNERS, run
+    from quadwbg_ms.eval.pickup_planner import PLANNERS, PickupPlannerConfig, run
 
     if cfg.planner not in PLANNERS:
         raise ValueError(f"unknown --planner {cfg.planner!r}; valid: 'oracle', 'gorm', 'vbc'")
+    if cfg.max_replans < 0:
+        raise ValueError(f"--max-replans must be >= 0, got {cfg.max_replans}")
     planners = ("gorm", "vbc") if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
     run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
-        seed=cfg.seed, workers=cfg.workers, backend=cfg.backend, checkpoints_dir=_checked_dir(cfg.checkpoints_dir))
+        seed=cfg.seed, workers=cfg.workers, backend=cfg.backend, checkpoints_dir=_checked_dir(cfg.checkpoints_dir),
+        config=PickupPlannerConfig(grasp_start=cfg.grasp_start, max_replans=cfg.max_replans))
 
 
 def _checked_dir(path: Path | None) -> Path | None:
