@@ -16,7 +16,7 @@ segmentation) on demand and :meth:`ManiSkillPlannerEnv.masked_depth` returns the
 policy's image (ideal depth under the ground-truth target mask, :mod:`quadwbg_ms.rl.masked_depth`);
 the control steps then skip the observations (``step_without_obs``) so the cameras render once per
 high-level step. With its ``look_at`` the arm tracks the object as in the twin: at reset it is set
-to the joints of ``INITIAL_TRACKING_STEPS`` look-at steps from the ready pose, and each high-level
+to the joints of ``LookAtArm.first_view``, and each high-level
 step commands the joints of 8 more, computed from the body pose at the start of the step.
 """
 
@@ -29,8 +29,7 @@ import quadwbg_ms  # noqa: F401  (registers the tasks)
 from quadwbg_ms.objects import load_catalog
 from quadwbg_ms.reach.so3 import invert_pose
 from quadwbg_ms.rl.grasp_targets import GraspAnnotationConfig, annotate_grasps
-from quadwbg_ms.rl.masked_depth import LookAtArm, MaskedDepthConfig, downsample_masked_depth, object_centre
-from quadwbg_ms.rl.planner_env import INITIAL_TRACKING_STEPS
+from quadwbg_ms.rl.masked_depth import LookAtArm, MaskedDepthConfig, downsample_masked_depth, object_centre_in_body
 from quadwbg_ms.rl.planner_obs import planner_observation, target_in_body
 from quadwbg_ms.rl.twin import CONTROL_STEPS_PER_HIGH_LEVEL, NOMINAL_COMMAND, action_from_command, command_from_action
 from quadwbg_ms.robot import spec
@@ -124,7 +123,7 @@ class ManiSkillPlannerEnv:
         self.last_action = action_from_command(NOMINAL_COMMAND)[None]
         self._arm = torch.as_tensor(spec.ARM_READY_QPOS, dtype=torch.float32)
         if self.look_at is not None:  # the first view, as in the twin (the arm is placed there)
-            self._arm = self.look_at.step(self._arm[None], self._object_in_body(), INITIAL_TRACKING_STEPS)[0]
+            self._arm = self.look_at.first_view(self._object_in_body())[0]
             qpos[:, self._arm_idx.to(qpos.device)] = self._arm.to(qpos)
             self.u.agent.robot.set_qpos(qpos)
         return self.observation()
@@ -132,8 +131,7 @@ class ManiSkillPlannerEnv:
     def _object_in_body(self) -> torch.Tensor:
         """The object's centre in the body frame. Shape: (1, 3)."""
         ext = torch.tensor([self._catalog[self.u.object_instance[0]]["extents_m"]], dtype=torch.float32)
-        base = self.base_pose()
-        return ((object_centre(self.object_pose(), ext) - base[:, :3, 3])[:, None] @ base[:, :3, :3])[:, 0]
+        return object_centre_in_body(self.base_pose(), self.object_pose(), ext)
 
     def step(self, action: torch.Tensor) -> torch.Tensor:
         """One high-level step with a normalised action (1, 5). Returns obs (1, 38)."""

@@ -60,6 +60,11 @@ class MaskedDepthConfig:
     """Look-at control steps per high-level step (the planner's 8 control steps)."""
 
 
+INITIAL_TRACKING_STEPS = 150
+"""Look-at control steps at a reset (3 s, at most ~3 rad of turn): the first view, in which the
+target is annotated."""
+
+
 def _ir_left_offset() -> torch.Tensor:
     offset = torch.eye(4)
     offset[1, 3] = spec.D415.ir_left_y_m
@@ -83,6 +88,11 @@ class LookAtArm:
         self.steps = config.tracking_steps_per_high_level
         self.ready = torch.as_tensor(np.asarray(spec.ARM_READY_QPOS), dtype=torch.float32)
 
+    def first_view(self, target_body_m: torch.Tensor) -> torch.Tensor:
+        """Arm joints of the first view at a reset: ``INITIAL_TRACKING_STEPS`` look-at steps from the
+        ready pose. Shape: (E, 3) -> (E, 6)."""
+        return self.step(self.ready.expand(target_body_m.shape[0], 6), target_body_m, INITIAL_TRACKING_STEPS)
+
     def step(self, q: torch.Tensor, target_body_m: torch.Tensor, steps: int | None = None) -> torch.Tensor:
         """Arm joints after ``steps`` (default: one high-level step of) look-at control steps.
 
@@ -100,6 +110,17 @@ class LookAtArm:
 def object_centre(object_pose: torch.Tensor, object_extents_m: torch.Tensor) -> torch.Tensor:
     """Centre of objects whose frame is the bottom centre. Shape: (E, 4, 4), (E, 3) -> (E, 3)."""
     return object_pose[:, :3, 3] + object_pose[:, :3, 2] * (object_extents_m[:, 2:3] / 2)
+
+
+def points_in_frame(pose: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """World points expressed in frames ``pose``, ``R^T (p - t)``. Shape: (E, 4, 4), (E, 3) -> (E, 3)."""
+    return ((points - pose[:, :3, 3])[:, None] @ pose[:, :3, :3])[:, 0]
+
+
+def object_centre_in_body(base_pose: torch.Tensor, object_pose: torch.Tensor, object_extents_m: torch.Tensor
+                          ) -> torch.Tensor:
+    """The look-at target: object centres in the body frame. Shape: (E, 4, 4), (E, 4, 4), (E, 3) -> (E, 3)."""
+    return points_in_frame(base_pose, object_centre(object_pose, object_extents_m))
 
 
 @lru_cache(maxsize=1)
@@ -161,9 +182,7 @@ def _cylinder_hit(o: torch.Tensor, d: torch.Tensor, radius: torch.Tensor, height
 
 def _in_frame(pose: torch.Tensor, origin: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """World rays (N, 3) origins and directions expressed in per-ray frames ``pose`` (N, 4, 4)."""
-    rot = pose[:, :3, :3]
-    o = ((origin - pose[:, :3, 3])[:, None] @ rot)[:, 0]
-    return o, (dirs[:, None] @ rot)[:, 0]
+    return points_in_frame(pose, origin), (dirs[:, None] @ pose[:, :3, :3])[:, 0]
 
 
 def render_cylinder_depth(camera_pose: torch.Tensor, object_pose: torch.Tensor, object_extents_m: torch.Tensor,
@@ -189,10 +208,9 @@ def render_cylinder_depth(camera_pose: torch.Tensor, object_pose: torch.Tensor, 
     dirs_cam = ray_directions(config).reshape(-1, 3)  # (P, 3), x = 1
     unit = dirs_cam / dirs_cam.norm(dim=-1, keepdim=True)
     radius = torch.sqrt((object_extents_m[:, 0] / 2) ** 2 + (object_extents_m[:, 2] / 2) ** 2)
-    centre = object_centre(object_pose, object_extents_m)
-    local = ((centre - camera_pose[:, :3, 3])[:, None] @ camera_pose[:, :3, :3])[:, 0]  # camera_link axes
+    local = points_in_frame(camera_pose, object_centre(object_pose, object_extents_m))  # camera_link axes
     dist = local.norm(dim=-1).clamp(min=1e-6)
-    pixel_rad = k * SOURCE_WIDTH / (config.width * k * spec.D415.ir_fx(SOURCE_WIDTH))
+    pixel_rad = SOURCE_WIDTH / (config.width * spec.D415.ir_fx(SOURCE_WIDTH))  # one low-res pixel
     half_angle = torch.asin((radius / dist).clamp(max=1.0)) + pixel_rad
     inside = dist <= radius
     cand = ((local / dist[:, None]) @ unit.T > torch.cos(half_angle.clamp(max=math.pi))[:, None]) | inside[:, None]
@@ -253,5 +271,6 @@ def downsample_masked_depth(depth_m: np.ndarray, mask: np.ndarray, config: Maske
     return out.reshape(1, 1, config.height, config.width)
 
 
-__all__ = ["LookAtArm", "MaskedDepthConfig", "add_stereo_noise", "camera_in_body", "downsample_masked_depth",
-           "object_centre", "ray_directions", "render_cylinder_depth"]
+__all__ = ["INITIAL_TRACKING_STEPS", "LookAtArm", "MaskedDepthConfig", "add_stereo_noise", "camera_in_body",
+           "downsample_masked_depth", "object_centre", "object_centre_in_body", "points_in_frame", "ray_directions",
+           "render_cylinder_depth"]

@@ -41,7 +41,7 @@ from quadwbg_ms.rl.masked_depth import (
     MaskedDepthConfig,
     add_stereo_noise,
     camera_in_body,
-    object_centre,
+    object_centre_in_body,
     render_cylinder_depth,
 )
 from quadwbg_ms.rl.planner_obs import OBS_DIM, planner_observation, target_in_body
@@ -105,11 +105,6 @@ class PlannerEnvConfig:
     gorm: GORMConfig = field(default_factory=GORMConfig)
     gorm_weights: GORMRewardWeights = field(default_factory=GORMRewardWeights)
     vbc_weights: VBCRewardWeights = field(default_factory=VBCRewardWeights)
-
-
-INITIAL_TRACKING_STEPS = 150
-"""Look-at control steps at a reset (3 s, at most ~3 rad of turn): the first view, in which the
-target is annotated."""
 
 
 def _index_supports(s: SupportBoxes, idx: torch.Tensor) -> SupportBoxes:
@@ -223,15 +218,13 @@ class PlannerTwinEnv:
         base = self.twin.base_pose()[env_idx]
         self.closest_tcp_m[env_idx] = self._tcp_distance(base, self.target_pose[env_idx])
         if self.look_at is not None:  # the first view: tracking from the ready pose
-            self.arm_q[env_idx] = self.look_at.step(self.look_at.ready.expand(b, 6), self._object_in_body(env_idx),
-                                                    steps=INITIAL_TRACKING_STEPS)
+            self.arm_q[env_idx] = self.look_at.first_view(self._object_in_body(env_idx))
 
     def _object_in_body(self, env_idx: torch.Tensor | None = None) -> torch.Tensor:
         """Object centres in the body frame. Shape: (b, 3)."""
         idx = self.pool_idx if env_idx is None else self.pool_idx[env_idx]
         base = self.twin.base_pose() if env_idx is None else self.twin.base_pose()[env_idx]
-        centre = object_centre(self.pool.object_pose[idx], self.pool.object_extents_m[idx])
-        return ((centre - base[:, :3, 3])[:, None] @ base[:, :3, :3])[:, 0]
+        return object_centre_in_body(base, self.pool.object_pose[idx], self.pool.object_extents_m[idx])
 
     def _tcp_distance(self, base: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         tcp = base @ self.tcp_in_body
@@ -247,7 +240,7 @@ class PlannerTwinEnv:
         return planner_observation(self.twin.base_pose(), self.target_pose, q, self.last_action)
 
     def masked_depth(self) -> torch.Tensor:
-        """The masked wrist depth image of each env (arm at the ready pose). Shape: (E, 1, H, W)."""
+        """The masked wrist depth image of each env (look-at arm, or the ready pose). Shape: (E, 1, H, W)."""
         cfg = self.config.masked_depth
         base = self.twin.base_pose()
         camera = self.look_at.camera_world(base, self.arm_q) if self.look_at is not None else base @ camera_in_body()
@@ -321,4 +314,4 @@ class PlannerTwinEnv:
             action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero, support_collision=contact)
 
 
-__all__ = ["INITIAL_TRACKING_STEPS", "OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_gorm", "build_pool"]
+__all__ = ["OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_gorm", "build_pool"]
