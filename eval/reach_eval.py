@@ -11,7 +11,8 @@ row (nominal command throughout) shows the reachability of the start poses.
 The ``masked_depth`` policy (the paper's ablation: the masked wrist depth image instead of the
 target pose, trained with the VBC rewards) sees, on the twin, the ray-cast image of
 :mod:`quadwbg_ms.rl.masked_depth` and, in ManiSkill, the renderer's depth under the ground-truth
-target mask, arm at the ready pose in both.
+target mask; in both the arm tracks the cup (``masked_depth.LookAtArm``), while the pose planners'
+arm stays at the ready pose.
 """
 
 from __future__ import annotations
