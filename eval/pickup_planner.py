@@ -112,6 +112,11 @@ class PickupPlannerConfig(PickupOracleConfig):
     """Distance from a pose where nothing was plannable before the switch is re-tested (m)..."""
     rearm_turn_rad: float = 0.2
     """...or turn (rad)."""
+    switch_threshold: float = 0.65
+    """RM reachability of the selected (most reachable) detected grasp at which the switch latches (the
+    :class:`~quadwbg_ms.control.manipulation.SwitchConfig` default; the paper gives no value). On the
+    twin, the VBC planner passes 0.65 on its way as often as GORM (floor: both 100 %), at 0.85 GORM
+    98.5 % against VBC's 77 % (``README``, "Mobile pick-up benchmark")."""
     settle_object: bool = True
     """Before the first frame, stand until the object rests and take its rest height again (the oracle
     run's :meth:`settle_object`; an upright lemon falls over); False: the spawn height."""
@@ -219,6 +224,8 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
         raise ValueError(f"reacquire_from must be 'cylinder' or 'hull', got {cfg.reacquire_from!r}")
     if cfg.grasp_start not in ("rest", "switch"):
         raise ValueError(f"grasp_start must be 'rest' or 'switch', got {cfg.grasp_start!r}")
+    if not 0.0 <= cfg.switch_threshold <= 1.0:
+        raise ValueError(f"switch_threshold must be in [0, 1], got {cfg.switch_threshold}")
     checkpoints = Path(checkpoints_dir) if checkpoints_dir else assets_dir() / "checkpoints"
     for p in planners:
         if p not in PLANNERS:

@@ -50,6 +50,7 @@ class PlannerTrialRunner(OracleTrialRunner):
 
         super().__init__(cfg)
         self.cfg: PickupPlannerConfig = cfg
+        self.switch_config = replace(self.switch_config, reachability_threshold=cfg.switch_threshold)
         self.planner_name = planner
         self.policy = load_policy(checkpoints / f"planner_{planner}")
         self._detect_on = self.perception.config

@@ -43,6 +43,9 @@ REACH_THRESHOLD = 0.65
 The tables also give the share of trials ending at or above it (not a paper figure)."""
 TRACE_STEPS = (25, 50, 75, 100, 125)
 """Twin: the mean reachability is also recorded after steps 25, 50, 75, 100, 125 (horizon check)."""
+LATCH_THRESHOLDS = (0.65, 0.75, 0.85)
+"""Twin: the share of trials whose reachability reaches each of these at some step (where the RM
+switch of the pick-up benchmark, set to it, would latch and stop the body) and the median first step."""
 
 
 class _StandStill:
@@ -73,19 +76,35 @@ def twin_reachability(policy, height_m: float, trials: int, seed: int, rm) -> di
     env = PlannerTwinEnv(cfg, rm)
     feasible = float((env.gorm.num_valid > 0).float().mean())
     obs = env.observation()
-    by_step = {}
+    by_step, history = {}, []
     act = ((lambda o: policy(o, env.masked_depth())) if cfg.obs == "masked_depth" else policy)
     with torch.inference_mode():
         for step in range(1, HIGH_LEVEL_STEPS + 1):
             obs, _, done, extras = env.step(act(obs))
-            if step in TRACE_STEPS:  # before the auto-reset at step 150
-                by_step[str(step)] = float(env.reachability().mean())
+            if step < HIGH_LEVEL_STEPS:  # before the auto-reset at step 150
+                history.append(env.reachability().clone())
+            if step in TRACE_STEPS:
+                by_step[str(step)] = float(history[-1].mean())
     assert bool(done.all())
     reach = extras["final_reachability"]
     by_step[str(HIGH_LEVEL_STEPS)] = float(reach.mean())
     return dict(mean=float(reach.mean()), std=float(reach.std()), trials=trials,
                 share_above_threshold=float((reach >= REACH_THRESHOLD).float().mean()),
-                share_with_gorm_candidates=feasible, mean_by_step=by_step)
+                share_with_gorm_candidates=feasible, mean_by_step=by_step,
+                latch=latch_statistics(torch.stack(history + [reach])))
+
+
+def latch_statistics(history: torch.Tensor, thresholds: tuple[float, ...] = LATCH_THRESHOLDS) -> dict:
+    """Per threshold: the share of trials whose reachability reached it at some step and the median first
+    such step (1-based; None when none did). ``history``: (steps, trials) reachability after each step."""
+    out = {}
+    for t in thresholds:
+        hit = history >= t
+        ever = hit.any(0)
+        first = hit.float().argmax(0) + 1
+        out[str(t)] = dict(share=float(ever.float().mean()),
+                           median_first_step=float(first[ever].float().median()) if bool(ever.any()) else None)
+    return out
 
 
 def reachability_upper_bound(height_m: float, targets: int = 64, proposals: int = 8192, seed: int = 0,
@@ -233,6 +252,10 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
     for where, rows in results.items():
         for name, per_h in rows.items():
             print(_row(f"{where}: {name}", [100 * per_h[str(h)]["share_above_threshold"] for h in heights]))
+    print("\nTwin: share of trials (%) whose reachability reaches t at some step (an RM switch at t latches)")
+    for name, per_h in results["twin"].items():
+        for t in LATCH_THRESHOLDS:
+            print(_row(f"twin: {name}, t = {t}", [100 * per_h[str(h)]["latch"][str(t)]["share"] for h in heights]))
     payload = dict(
         figures_percent={where: {name: {str(h): round(100 * v[str(h)]["mean"], 2) for h in heights}
                                  for name, v in rows.items()} for where, rows in results.items()},
@@ -253,5 +276,5 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
     return payload
 
 
-__all__ = ["PAPER_PERCENT", "maniskill_reachability", "maniskill_table", "reachability_upper_bound", "run",
-           "twin_reachability"]
+__all__ = ["PAPER_PERCENT", "latch_statistics", "maniskill_reachability", "maniskill_table",
+           "reachability_upper_bound", "run", "twin_reachability"]

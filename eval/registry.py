@@ -118,6 +118,12 @@ class PickupEval:
     the moving body (``switch``, the rule before session 6)."""
     max_replans: int = 2
     """Planner runs: times the switch is released and re-tested when nothing is plannable from rest."""
+    switch_threshold: float = 0.65
+    """Planner runs: RM reachability of the selected detected grasp at which the grasp phase starts."""
+    hold_measured_posture: bool = True
+    """Planner runs: after the switch hold the body's measured height and pitch (off: the last command's)."""
+    settle_object: bool = True
+    """Planner runs: wait for the object to rest before the first frame (off: start at once)."""
 
 
 def _pickup(cfg: PickupEval) -> None:
@@ -135,7 +141,9 @@ def _pickup(cfg: PickupEval) -> None:
     planners = ("gorm", "vbc") if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
     run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
         seed=cfg.seed, workers=cfg.workers, backend=cfg.backend, checkpoints_dir=_checked_dir(cfg.checkpoints_dir),
-        config=PickupPlannerConfig(grasp_start=cfg.grasp_start, max_replans=cfg.max_replans))
+        config=PickupPlannerConfig(grasp_start=cfg.grasp_start, max_replans=cfg.max_replans,
+                                   switch_threshold=cfg.switch_threshold,
+                                   hold_measured_posture=cfg.hold_measured_posture, settle_object=cfg.settle_object))
 
 
 def _checked_dir(path: Path | None) -> Path | None:

@@ -69,6 +69,27 @@ def test_bad_input(tmp_path):
         run(tmp_path, 1, config=PickupPlannerConfig(reacquire_from="nope"))
     with pytest.raises(ValueError, match="grasp_start"):
         run(tmp_path, 1, config=PickupPlannerConfig(grasp_start="nope"))
+    with pytest.raises(ValueError, match="switch_threshold"):
+        run(tmp_path, 1, config=PickupPlannerConfig(switch_threshold=1.5))
+    assert not list(tmp_path.iterdir())  # nothing written before the checks
+
+
+def test_switch_threshold_reaches_the_runners_switch():
+    """The runner's phase switch latches on a grasp pose just above the configured threshold, not below."""
+    from quadwbg_ms.eval.pickup_planner_trial import PlannerTrialRunner
+    from quadwbg_ms.paths import assets_dir
+
+    runner = PlannerTrialRunner(PickupPlannerConfig(switch_threshold=0.8), "gorm", assets_dir() / "checkpoints")
+    assert runner.switch_config.reachability_threshold == 0.8
+    # a pose in front of the arm's base, with the reachability the RM gives it
+    pose = make_pose(torch.tensor([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]], dtype=torch.float64),
+                     torch.tensor([0.55, 0.0, 0.1], dtype=torch.float64))[None]
+    r = float(runner.rm.reachability(pose)[0])
+    assert r > 0.0
+    for threshold, latches in ((r - 0.01, True), (min(r + 0.01, 1.0), False)):
+        runner.switch_config = type(runner.switch_config)(reachability_threshold=threshold)
+        switch = runner._switch_cls(1, runner.rm, runner.switch_config)
+        assert bool(switch.update(pose)[0]) is latches
 
 
 @pytest.mark.slow

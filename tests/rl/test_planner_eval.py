@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from quadwbg_ms.eval.reach_eval import run
 
 
@@ -21,6 +23,30 @@ def test_reach_eval_twin_only_writes_the_table(tmp_path, capsys):
     assert header == ["policy", "0.00 m", "0.75 m"]
     assert rows[0][0] == "twin: stand_still (n=8)" and rows[0][1] == f"{fig['0.0']:.1f}"
     assert ["paper: gorm", "91.6", "79.4"] in rows and ["paper: masked_depth", "32.7", "37.4"] in rows
+
+
+def test_latch_statistics_on_a_hand_made_history():
+    import torch
+
+    from quadwbg_ms.eval.reach_eval import latch_statistics
+
+    # 3 trials over 4 steps: one crosses 0.7 at step 2, one at step 4, one never
+    history = torch.tensor([[0.1, 0.0, 0.5], [0.8, 0.2, 0.5], [0.6, 0.5, 0.6], [0.9, 0.75, 0.6]])
+    stats = latch_statistics(history, thresholds=(0.7, 0.95))
+    assert stats["0.7"]["share"] == pytest.approx(2 / 3) and stats["0.7"]["median_first_step"] in (2.0, 4.0)
+    assert stats["0.95"] == dict(share=0.0, median_first_step=None)
+    # standing still never reaches the switch (the reset places the robot 1.5-3 m away)
+    payload = run_twin_latch()
+    assert all(v["share"] == 0.0 for v in payload.values())
+
+
+def run_twin_latch():
+    from quadwbg_ms.eval.reach_eval import _policy_fn, twin_reachability
+    from quadwbg_ms.paths import assets_dir
+    from quadwbg_ms.reach import RMConfig, load_or_build
+
+    rm = load_or_build(RMConfig(), progress=False)
+    return twin_reachability(_policy_fn("stand_still", assets_dir()), 0.0, 8, 0, rm)["latch"]
 
 
 def test_upper_bound_is_a_reachability_and_bounds_standing_still():
