@@ -88,6 +88,21 @@ class GraspDetectorConfig:
     its centroid, stays the cup's best grasp. 0 = off."""
     centre_sigma_m: float = 0.03
     """Length scale of the centring term ``exp(-(d / sigma)^2)``."""
+    centre_behind_visible: float = 1.0
+    """Where the centring term puts the target's centre along the viewing direction: the
+    visible points' centroid (0) moved this fraction of the way to the plane of their deepest
+    points (the mirror plane of :func:`_mirror_unseen_back`; 1 = the centroid of the visible
+    points and their mirror, exact for a sphere or a cylinder seen from the side). A single
+    view sees the front of the target: its visible centroid lies in front of the centre, and a
+    grasp through it from an oblique approach closes on a chord off the middle."""
+    centre_reach_weight: float = 1.5
+    """The centring distance also counts this times how far the target's centre (see
+    ``centre_behind_visible``) lies beyond the middle of the pads along the approach, beyond
+    ``centre_reach_tolerance_m``, and scaled by the approach's part across gravity when gravity
+    is known (the height part is ``centre_vertical_weight``'s): a grasp whose pads close in
+    front of a ball's widest section squeezes it out. 0 = off."""
+    centre_reach_tolerance_m: float = 0.01
+    """Shortfall along the approach that ``centre_reach_weight`` ignores."""
     mirror_unseen_back: bool = True
     """Collision-check the fingers also against the target's visible points mirrored behind it
     (a stand-in for its unseen back, see :func:`_mirror_unseen_back`). If that leaves no grasp
@@ -246,10 +261,17 @@ class AntipodalGraspDetector:
         view = t - vp
         view /= np.linalg.norm(view, axis=1, keepdims=True)
         approach_align = np.clip(np.einsum("ij,ij->i", R[:, :, 0], view), 0.0, 1.0)
-        offset = t - centroid
+        offset = t - _centre_estimate(obj, vp, c.centre_behind_visible)
         along = np.einsum("ij,ij->i", offset, R[:, :, 0])
         offset -= along[:, None] * R[:, :, 0]  # across the approach
         d2 = np.sum(offset * offset, axis=1)
+        if c.centre_reach_weight > 0:
+            pad_middle = c.fingertip_depth_m - 0.5 * g.finger_length_m  # along the approach
+            short = np.clip(-along - pad_middle - c.centre_reach_tolerance_m, 0.0, None)
+            if down is not None:
+                a_down = R[:, :, 0] @ (np.asarray(down, float) / np.linalg.norm(down))
+                short = short * np.sqrt(np.clip(1.0 - a_down * a_down, 0.0, 1.0))
+            d2 = d2 + (c.centre_reach_weight * short) ** 2
         if c.centre_vertical_weight > 0 and down is not None:
             d_unit = np.asarray(down, float) / np.linalg.norm(down)
             d2 = d2 + (c.centre_vertical_weight * along * (R[:, :, 0] @ d_unit)) ** 2  # height left out
@@ -426,6 +448,20 @@ def _band_extent(coord: np.ndarray, band: np.ndarray) -> np.ndarray:
     """Range of ``coord`` over each row's band points, 0 for an empty band. Shape: (C, N) -> (C,)"""
     extent = np.where(band, coord, -np.inf).max(axis=1) - np.where(band, coord, np.inf).min(axis=1)
     return np.where(band.any(axis=1), extent, 0.0)
+
+
+def _centre_estimate(obj: np.ndarray, viewpoint: np.ndarray, behind: float,
+                     depth_quantile: float = 0.95) -> np.ndarray:
+    """The target's centre for the centring term: the visible centroid moved ``behind`` of the
+    way along the viewing direction to the mirror plane of :func:`_mirror_unseen_back`. Shape: (3,)"""
+    centroid = obj.mean(axis=0)
+    if behind == 0:
+        return centroid
+    view = centroid - viewpoint
+    view /= max(float(np.linalg.norm(view)), 1e-9)
+    depth = (obj - viewpoint) @ view
+    plane = float(np.quantile(depth, depth_quantile))
+    return centroid + behind * (plane - float(depth.mean())) * view
 
 
 def _mirror_unseen_back(obj: np.ndarray, viewpoint: np.ndarray, depth_quantile: float = 0.95) -> np.ndarray:

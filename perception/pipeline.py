@@ -25,7 +25,7 @@ from .errors import EmptyCloudError, EmptyMaskError, NotInitialisedError, Target
 from .frame import Frame
 from .grasp_detector import AntipodalGraspDetector, GraspDetectorConfig
 from .grasp_group import GraspGroup
-from .pointcloud import complete_depth_in_mask, drop_detached, masked_cloud
+from .pointcloud import complete_depth_in_mask, drop_detached, drop_detached_depth, masked_cloud
 from .protocols import Segmenter, Tracker
 from .registration import registration_maps
 from .silhouette import (
@@ -67,6 +67,13 @@ class PerceptionConfig:
     cloud spans the mask's RGB silhouette. The scene cloud and the tracker see the raw depth.
     Then the target cloud's parts detached from its main body are dropped
     (:func:`~quadwbg_ms.perception.pointcloud.drop_detached`)."""
+    detach_before_completion: bool = True
+    """Drop the masked stereo pixels detached from the target's main body before completing
+    its depth (:func:`~quadwbg_ms.perception.pointcloud.drop_detached_depth`), so that holes are
+    not filled from a patch matched to the support behind the target."""
+    target_depth_fit: str = "plane"
+    """How :func:`~quadwbg_ms.perception.pointcloud.complete_depth_in_mask` smooths and fills
+    the target's depth: ``median`` or ``plane`` (the neighbourhood's least-squares plane)."""
     scene_margin_m: float = 0.15
     """Scene points are gathered in the image region this far around the target."""
     see_through_fallback: bool = True
@@ -320,7 +327,8 @@ class Perception:
         t0 = time.perf_counter()
         target_depth = depth
         if c.complete_target_depth and frame.depth_m is None:
-            target_depth = complete_depth_in_mask(depth, mask)
+            target_depth = drop_detached_depth(depth, frame.K_ir, mask) if c.detach_before_completion else depth
+            target_depth = complete_depth_in_mask(target_depth, mask, fit=c.target_depth_fit)
         if not c.detect_grasps:  # the target cloud still comes out, however sparse (its centroid steers the arm)
             try:
                 obj = masked_cloud(target_depth, frame.K_ir, mask, 3, c.mask_erode_px)

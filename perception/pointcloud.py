@@ -12,7 +12,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from .camera import backproject_depth
 from .errors import EmptyCloudError
 
-__all__ = ["masked_cloud", "complete_depth_in_mask", "drop_detached", "voxel_downsample", "estimate_normals",
+__all__ = ["masked_cloud", "complete_depth_in_mask", "drop_detached", "attached_to_main_body", "drop_detached_depth",
+           "voxel_downsample", "estimate_normals",
            "crop_ball", "min_area_rectangle_axes"]
 
 
@@ -77,8 +78,48 @@ def _window_median(values: np.ndarray, window: int, at: np.ndarray | None = None
     return median, count
 
 
+def _window_plane(values: np.ndarray, window: int, at: np.ndarray, clamp_m: float = 0.01) -> np.ndarray:
+    """Least-squares plane ``z = a + b du + c dv`` through the finite values of each ``window`` x
+    ``window`` neighbourhood, evaluated at its centre (``a``); NaN where a neighbourhood has fewer
+    than 3 finite values or they are collinear. Unlike the median it is unbiased on a slope whose
+    neighbourhood is one-sided (the rim of a curved target, a hole's border). The result is kept
+    within ``clamp_m`` of the neighbourhood's values.
+
+    Shape: (H, W), (H, W) bool -> (H, W)
+    """
+    r = window // 2
+    out = np.full(values.shape, np.nan, np.float32)
+    rows, cols = np.nonzero(at)
+    if len(rows) == 0:
+        return out
+    padded = np.pad(values, r, constant_values=np.nan)
+    win = np.lib.stride_tricks.sliding_window_view(padded, (window, window))[rows, cols].reshape(len(rows), -1)
+    finite = np.isfinite(win)
+    w = finite.astype(np.float32)
+    z = np.where(finite, win, 0.0).astype(np.float32)
+    dv, du = (g.ravel().astype(np.float32) for g in np.mgrid[-r:r + 1, -r:r + 1])
+    # moments of the weights (one matrix product each): normal equations of the 3-parameter fit
+    m = w @ np.stack([np.ones_like(du), du, dv, du * du, du * dv, dv * dv], axis=1)  # (N, 6)
+    rhs = (w * z) @ np.stack([np.ones_like(du), du, dv], axis=1)  # (N, 3)
+    m = m.astype(np.float64)
+    rhs = rhs.astype(np.float64)
+    s0, su, sv, suu, suv, svv = m.T
+    # Cramer's rule for the intercept of [[s0, su, sv], [su, suu, suv], [sv, suv, svv]] x = rhs
+    c0, c1, c2 = suu * svv - suv * suv, su * svv - suv * sv, su * suv - suu * sv
+    det = s0 * c0 - su * c1 + sv * c2
+    good = (s0 >= 3) & (np.abs(det) > 1e-6)
+    num = rhs[:, 0] * c0 - su * (rhs[:, 1] * svv - suv * rhs[:, 2]) + sv * (rhs[:, 1] * suv - suu * rhs[:, 2])
+    a = np.where(good, num / np.where(good, det, 1.0), np.nan)
+    lo = np.where(finite, win, np.inf).min(axis=1) - clamp_m
+    hi = np.where(finite, win, -np.inf).max(axis=1) + clamp_m
+    a = np.clip(a, lo, hi)
+    out[rows, cols] = a
+    return out
+
+
 def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 5, outlier_m: float = 0.012,
-                           fill_passes: int = 4, min_support: int = 6, smooth: bool = True) -> np.ndarray:
+                           fill_passes: int = 4, min_support: int = 6, smooth: bool = True,
+                           fit: str = "median") -> np.ndarray:
     """Clean and complete stereo depth inside a target mask (the mask's own pixels only).
 
     Stereo leaves holes on the target (occlusion bands, weak texture, the flying-pixel and
@@ -91,7 +132,11 @@ def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 
     then ``fill_passes`` passes give each masked pixel without depth the median of the
     neighbourhood when at least ``min_support`` masked pixels there have depth (each pass
     grows the filled area by ``window // 2`` pixels, so holes are filled from their rim,
-    never across the silhouette). Pixels outside the mask are returned unchanged.
+    never across the silhouette). Pixels outside the mask are returned unchanged. With
+    ``fit="plane"`` the smoothed and the filled values are the neighbourhood's least-squares
+    plane at the pixel instead of its median (see :func:`_window_plane`): at the rim of a
+    curved target the neighbourhood lies on the target's inner side, and its median pulls the
+    rim towards the camera (a flat lip whose normals face the camera).
 
     Args:
         depth_m: Depth, 0 = invalid. Shape: (H, W).
@@ -113,7 +158,14 @@ def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 
     values = np.where(crop_m & (d > 0), d, np.nan).astype(np.float32)
     median, count = _window_median(values, window, np.isfinite(values))
     keep = np.isfinite(values) & (np.abs(values - median) <= outlier_m) & (count >= min_support // 2)
-    values = np.where(keep, median if smooth else values, np.nan)
+    if fit not in ("median", "plane"):
+        raise ValueError(f"fit must be 'median' or 'plane', got {fit!r}")
+    kept = np.where(keep, values, np.nan)
+    if smooth and fit == "plane":
+        plane = _window_plane(kept, window, keep)
+        values = np.where(keep, np.where(np.isfinite(plane), plane, median), np.nan)
+    else:
+        values = np.where(keep, median if smooth else values, np.nan)
     for _ in range(fill_passes):
         todo = crop_m & np.isnan(values)
         if not todo.any():
@@ -122,6 +174,9 @@ def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 
         fill = todo & (count >= min_support)
         if not fill.any():
             break
+        if fit == "plane":
+            plane = _window_plane(values, window, fill)
+            median = np.where(np.isfinite(plane), plane, median)
         values = np.where(fill, median, values)
     out[v0:v1, u0:u1] = np.where(crop_m, np.nan_to_num(values, nan=0.0), d)
     return out
@@ -139,26 +194,51 @@ def drop_detached(points: np.ndarray, voxel_m: float = 0.005, gap_voxels: int = 
 
     Shape: (N, 3) -> (M, 3); the input unchanged when it is empty or spans too many voxels.
     """
+    return points[attached_to_main_body(points, voxel_m, gap_voxels, keep_ratio, max_cells)]
+
+
+def attached_to_main_body(points: np.ndarray, voxel_m: float = 0.005, gap_voxels: int = 1,
+                          keep_ratio: float = 0.25, max_cells: int = 4_000_000) -> np.ndarray:
+    """Which points :func:`drop_detached` keeps. Shape: (N, 3) -> (N,) bool"""
     from scipy import ndimage
 
+    keep = np.ones(points.shape[0], bool)
     if points.shape[0] == 0:
-        return points
+        return keep
     cells = np.floor(points / voxel_m).astype(np.int64)
     cells -= cells.min(axis=0) - gap_voxels
     shape = cells.max(axis=0) + gap_voxels + 1
     if int(np.prod(shape)) > max_cells:
-        return points
+        return keep
     grid = np.zeros(shape, bool)
     grid[cells[:, 0], cells[:, 1], cells[:, 2]] = True
     if gap_voxels > 0:
         grid = ndimage.binary_dilation(grid, np.ones((3, 3, 3), bool), iterations=gap_voxels)
     labels, n = ndimage.label(grid, np.ones((3, 3, 3), bool))
     if n <= 1:
-        return points
+        return keep
     lab = labels[cells[:, 0], cells[:, 1], cells[:, 2]]
     sizes = np.bincount(lab, minlength=n + 1)
     sizes[0] = 0
-    return points[sizes[lab] >= keep_ratio * sizes.max()]
+    return sizes[lab] >= keep_ratio * sizes.max()
+
+
+def drop_detached_depth(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray, **kwargs) -> np.ndarray:
+    """The depth with the mask's pixels whose points are detached from the target's main body
+    (:func:`drop_detached`) set to 0, e.g. a weakly textured patch of the target that SGBM
+    matched to the support behind it; other pixels unchanged. Before
+    :func:`complete_depth_in_mask`, so that its fill grows from the target's own depth only.
+
+    Shape: (H, W), (3, 3), (H, W) -> (H, W)
+    """
+    m = np.asarray(mask, bool) & np.isfinite(depth_m) & (depth_m > 0)
+    keep = attached_to_main_body(backproject_depth(depth_m, K, m), **kwargs)
+    if keep.all():
+        return depth_m
+    out = np.array(depth_m, copy=True)
+    vs, us = np.nonzero(m)
+    out[vs[~keep], us[~keep]] = 0.0
+    return out
 
 
 def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:

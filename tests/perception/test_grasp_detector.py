@@ -134,3 +134,41 @@ def test_mirror_is_dropped_when_it_blocks_every_grasp(monkeypatch):
     monkeypatch.setattr(gd, "_mirror_unseen_back", lambda o, vp: blob)
     fallback = AntipodalGraspDetector().detect(obj)
     assert np.array_equal(fallback.to_array(), plain.to_array())
+
+
+def _front_of_sphere(centre, radius, viewpoint, n=2500, seed=0):
+    """Points on the part of a sphere seen from ``viewpoint`` (minus the last 15 deg of its rim, which
+    stereo loses), with 2 mm noise."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(4 * n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    to_cam = (viewpoint - centre) / np.linalg.norm(viewpoint - centre)
+    d = d[d @ to_cam > np.sin(np.deg2rad(15.0))][:n]
+    return centre + radius * d + rng.normal(0, 0.002, (len(d), 3))
+
+
+def test_centre_estimate_lies_behind_the_visible_centroid():
+    from quadwbg_ms.perception.grasp_detector import _centre_estimate
+
+    centre, vp = np.array([0.0, 0.0, 0.6]), np.zeros(3)
+    pts = _front_of_sphere(centre, 0.035, vp)
+    assert pts.mean(axis=0)[2] < centre[2] - 0.015, "the visible centroid is in front"
+    np.testing.assert_allclose(_centre_estimate(pts, vp, 0.0), pts.mean(axis=0))
+    assert abs(_centre_estimate(pts, vp, 1.0)[2] - centre[2]) < 0.012
+
+
+
+def test_reach_term_prefers_pads_over_the_middle_of_a_ball():
+    # how far the ball's centre lies beyond the grasp centre along the approach, top-3 grasps, 4 views
+    from quadwbg_ms.perception import GraspDetectorConfig
+
+    centre, vp = np.array([0.0, 0.0, 0.6]), np.zeros(3)
+    short = {}
+    for weight in (0.0, 5.0):
+        det = AntipodalGraspDetector(GraspDetectorConfig(centre_reach_weight=weight))
+        values = []
+        for seed in range(4):
+            g = det.detect(_front_of_sphere(centre, 0.035, vp, seed=seed), viewpoint=vp)
+            values += [float((R.T @ (centre - t))[0]) for R, t in zip(g.rotation_matrices[:3], g.translations[:3])]
+        short[weight] = np.mean(values)
+    assert short[5.0] < short[0.0] - 0.002

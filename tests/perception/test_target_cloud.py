@@ -59,3 +59,44 @@ def test_pipeline_completes_the_stereo_target_cloud(cylinder_view):
     off.reset(cylinder_view.frame, ann)
     assert len(on.last_output.object_points) > len(off.last_output.object_points)
     np.testing.assert_array_equal(on.last_output.depth_m, off.last_output.depth_m)  # raw depth out, unchanged
+
+
+def _sphere_depth(radius_px: float = 30.0, z0: float = 0.6, r_m: float = 0.035):
+    """Z-depth of a sphere's front facing the camera (orthographic, 1 px = r_m / radius_px)."""
+    v, u = np.mgrid[0:100, 0:100].astype(np.float32)
+    rho2 = ((u - 50) ** 2 + (v - 50) ** 2) / radius_px ** 2
+    mask = rho2 < 1.0
+    depth = np.where(mask, z0 - r_m * np.sqrt(np.clip(1.0 - rho2, 0.0, 1.0)), 0.0).astype(np.float32)
+    return depth, mask, rho2
+
+
+def test_plane_fit_fills_a_curved_rim_closer_than_the_median():
+    truth, mask, rho2 = _sphere_depth()
+    raw = truth.copy()
+    raw[rho2 > 0.8 ** 2] = 0.0  # the rim band lost (flying pixels, discontinuity band)
+    rim = mask & (rho2 > 0.8 ** 2)
+    errors = {}
+    for fit in ("median", "plane"):
+        out = complete_depth_in_mask(raw, mask, fit=fit)
+        filled = rim & (out > 0)
+        assert filled.sum() > 0.5 * rim.sum()
+        errors[fit] = float(np.mean(out[filled] - truth[filled]))  # < 0: towards the camera
+        np.testing.assert_array_equal(out[~mask], raw[~mask])
+    assert errors["median"] < -0.003, "the median pulls the rim towards the camera"
+    assert abs(errors["plane"]) < 0.6 * abs(errors["median"])
+
+
+def test_detached_patch_is_dropped_before_completion():
+    from quadwbg_ms.perception.pointcloud import drop_detached_depth
+
+    truth, _, mask = _plane_with_holes()
+    raw = truth.copy()
+    raw[45:55, 60:70] = 0.69  # a patch of the target matched to the support 9 cm behind
+    K = np.array([[300.0, 0, 60], [0, 300.0, 50], [0, 0, 1]])
+    cleaned = drop_detached_depth(raw, K, mask)
+    assert np.all(cleaned[45:55, 60:70] == 0)
+    np.testing.assert_array_equal(cleaned[:, :55], raw[:, :55])
+    out = complete_depth_in_mask(cleaned, mask)
+    assert np.all(np.abs(out[47:53, 62:68] - 0.63) < 0.01), "the hole is filled from the target around it"
+    assert np.all(np.abs(complete_depth_in_mask(raw, mask)[47:53, 62:68] - 0.69) < 0.01), \
+        "without: the patch stays"
