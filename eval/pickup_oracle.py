@@ -40,10 +40,11 @@ finger pads on the object (``grasped``: ``outcome_grasped``). Failure reasons: `
 ``unreachable``, ``ik_failure``, ``collision``, ``missed``, ``slipped``, ``fallen``. Trials append to
 ``DIR/pickup_oracle_trials.jsonl``; a rerun with the same ``DIR`` skips finished ones.
 
-Modules: this one (settings, candidate ranking, the trial runner, :func:`run`);
+Modules: this one (the trial runner, :func:`run`);
 :mod:`~quadwbg_ms.eval.pickup_oracle_base` (base choice and placement, the object's settle wait, sim
 helpers); :mod:`~quadwbg_ms.eval.pickup_oracle_rank` (candidate ranking, centre estimate, deeper copies);
-:mod:`~quadwbg_ms.eval.pickup_oracle_log` (outcomes under both rules, the summary).
+:mod:`~quadwbg_ms.eval.pickup_oracle_log` (outcomes under both rules, the summary);
+:mod:`~quadwbg_ms.eval.pickup_oracle_config` (:class:`PickupOracleConfig`).
 """
 
 from __future__ import annotations
@@ -51,7 +52,6 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -68,66 +68,24 @@ from quadwbg_ms.eval.pickup_oracle_base import (  # noqa: F401  (re-exported: th
     _support_boxes,
     oracle_variants,
 )
+from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig
 from quadwbg_ms.eval.pickup_oracle_log import REASONS, summarise, validate_pickup_args, with_rules  # noqa: F401
-from quadwbg_ms.eval.pickup_oracle_rank import box_centre_xy, rank_candidates, with_deeper_copies  # noqa: F401
+from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
+    box_centre_xy,
+    rank_candidates,
+    with_deeper_copies,
+    with_palm_clearance,
+)
 from quadwbg_ms.eval.report import load_finished_trials
 
 logger = logging.getLogger(__name__)
 
 
-@dataclass
-class PickupOracleConfig:
-    """Settings of the oracle-base pick-up evaluation."""
-
-    camera_resolution: str = "424x240"
-    """Wrist camera resolution."""
-    tracking_high_level_steps: int = 3
-    """Planning steps of tracking before giving up on a switch (each: 8 env steps + one detection)."""
-    settle_steps: int = 25
-    """Env steps standing still after the placement before the first frame."""
-    max_candidates: int = 12
-    """Detected grasps passed to the switch and the planner (best scores first)."""
-    max_grasp_steps: int = 450
-    """Env steps of the grasping phase before the trial ends."""
-    max_pool: int = 24
-    """Grasps kept over the tracking detections (newest first)."""
-    centre_xy: str = "box"
-    """Horizontal centre estimate of the target: ``box`` (the middle of the smallest rectangle around the
-    seen points seen from above: the task measures from the bounding-box centre, and a drill's points
-    crowd its body) or ``mean`` (their mean)."""
-    near_centre_m: float = 0.06
-    """Grasps with the TCP this close to the target's centre estimate are preferred (see ``_rank``)."""
-    push_in_m: tuple[float, ...] = (0.03,)
-    """Extra depths along the approach (m) of deeper copies of top-down candidates (approach within 45 deg of
-    straight down) whose TCP stays at or above the centre estimate when pushed in, each tried just before
-    its candidate: a tall can or box grasped at its top gets more of the pads on its sides (and the TCP
-    nearer its centre); a ball or a low box does not qualify."""
-    back_off_m: tuple[float, ...] = (0.015, 0.03)
-    """Back-offs along the approach of the extra, shallower copies of the candidates (m)."""
-    plan_without_switch: bool = True
-    """When no grasp reached the RM threshold during tracking, plan over the grasps anyway (the base
-    is fixed in this evaluation, so the planner's IK + collision check decides); False: ``unreachable``."""
-    object_settle_steps: int = 200
-    """Most env steps after the reset (robot standing in its reset pose) for the object to come to rest
-    before the base is chosen: an object spawned in an unstable pose (the upright lemon) falls over in
-    ~2 s and rolled away from the detected grasp. Its resting height is then taken again
-    (:meth:`PickUpEnv.record_rest_height`)."""
-    min_object_settle_steps: int = 100
-    """Fewest env steps of that wait: an upright lemon can sit still for 10 steps before it tips over."""
-    base_check_candidates: int = 24
-    """Standable GORM candidates (nearest first) on which the planner checks the oracle grasp and its
-    yaw variants; the base is the nearest with the most plannable variants (0: the nearest, unchecked)."""
-    max_placements: int = 2
-    """Bases tried per trial: when the planner finds no feasible detected grasp (before any contact),
-    the robot is placed at the next base choice (>= 0.1 m away) and perception starts again."""
-    success_rule: str = "tcp_distance"
-    """The task's success rule giving ``outcome`` (``tcp_distance`` or ``grasped``, see
-    ``quadwbg_ms.tasks.pickup.SUCCESS_RULES``); both are recorded (``outcome_<rule>``)."""
-
-
 class OracleTrialRunner(BasePlacement):
     """Everything a trial needs, built once per process (RMs, kinematics, perception)."""
 
+    _cloud_world: torch.Tensor | None = None
+    """The target's seen points (world) of the last processed frame, for the palm's clearance."""
     _support_top_m: float | None = None
     """Height of the top the target rests on (m), set per attempt; None: the centre estimate uses the seen
     points only (see :meth:`_grasps_world`)."""
@@ -201,7 +159,7 @@ class OracleTrialRunner(BasePlacement):
         actor_id = int(u.object._objs[0].per_scene_id)
         arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
         supports = with_floor(_support_boxes(u, height_m), 1)
-        self._support_top_m = float(height_m)
+        self._support_top_m, self._cloud_world = float(height_m), None
         switch = self._switch_cls(1, self.rm, self.switch_config)
         obs = u.get_obs()
         base = _pose_from_raw(u.base_pose.raw_pose.cpu())
@@ -275,6 +233,7 @@ class OracleTrialRunner(BasePlacement):
         frame_T, base = self._frame_T, self._frame_base
         world_from_cam = base[0] @ torch.as_tensor(frame_T, dtype=DT)
         cloud = torch.as_tensor(out.object_points, dtype=DT) @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
+        self._cloud_world = cloud
         target_world = cloud.mean(0)
         centre = target_world.clone()
         if self.cfg.centre_xy == "box" and len(cloud) >= 3:
@@ -319,6 +278,9 @@ class OracleTrialRunner(BasePlacement):
         backed = [offset_along_approach(candidates, -d) for d in self.cfg.back_off_m]
         if centre is not None:
             candidates = with_deeper_copies(candidates, centre, self.cfg.push_in_m)
+        if self.cfg.palm_margin_m >= 0:
+            candidates = with_palm_clearance(candidates, self._cloud_world, self.cfg.palm_margin_m,
+                                             self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m)
         candidates = torch.cat([candidates] + backed)
         plan = self.planner.plan(self.q_cmd, candidates[None], base, supports)
         record.update(plan_failure=GraspFailure(int(plan.failure[0])).label,

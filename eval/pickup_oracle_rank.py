@@ -53,3 +53,45 @@ def with_deeper_copies(candidates: torch.Tensor, centre: torch.Tensor, push_in_m
                 rows.append(deeper)
         rows.append(candidates[i:i + 1])
     return torch.cat(rows) if rows else candidates
+
+
+def palm_clearance_backoff(candidates: torch.Tensor, cloud_world: torch.Tensor, margin_m: float = 0.01,
+                           max_backoff_m: float = 0.03, finger_margin_m: float = 0.0) -> torch.Tensor:
+    """How far each candidate must be backed off along its approach so that no seen target point lies
+    within ``margin_m`` of the gripper's palm (the simulated 2F-85 body: 9 x 9 x 3.5 cm, its front face
+    4 cm behind the TCP; the detector's finger model is 3.8 cm long, so it lets the palm reach a cup's or a
+    bowl's rim) nor within ``finger_margin_m`` ahead of an open finger's tip (a bowl's inside bottom under
+    the inner finger of a rim grasp stopped the hand 2 cm short); inf where more than ``max_backoff_m``
+    would be needed. Shape: (K, 4, 4), (N, 3) -> (K,)."""
+    from quadwbg_ms.robot import spec
+
+    g = spec.GRIPPER
+    front = g.body_size_m[0] - g.tcp_x_m  # palm front face along the approach, from the TCP (< 0)
+    rel = (cloud_world[None, :, :] - candidates[:, None, :3, 3]) @ candidates[:, :3, :3]  # (K, N, 3) gripper frame
+    x, y, z = rel.unbind(-1)
+    palm = (x > -g.tcp_x_m) & (x < front + margin_m) & (y.abs() < g.body_size_m[1] / 2 + margin_m) & \
+        (z.abs() < g.body_size_m[2] / 2 + margin_m)
+    need = torch.where(palm, front + margin_m - x, torch.zeros_like(x))
+    if finger_margin_m > 0:
+        tip = g.fingertip_beyond_tcp_m
+        inner = g.max_opening_m / 2
+        finger = (x > tip - g.finger_size_m[0]) & (x < tip + finger_margin_m) & (y.abs() > inner) & \
+            (y.abs() < inner + g.finger_size_m[1]) & (z.abs() < g.finger_size_m[2] / 2)
+        need = torch.maximum(need, torch.where(finger, tip + finger_margin_m - x, torch.zeros_like(x)))
+    need = need.amax(-1) if rel.shape[1] else torch.zeros(len(candidates), dtype=candidates.dtype)
+    return torch.where(need > max_backoff_m, torch.full_like(need, float("inf")), need)
+
+
+def with_palm_clearance(candidates: torch.Tensor, cloud_world: torch.Tensor | None, margin_m: float,
+                        max_backoff_m: float, finger_margin_m: float = 0.0) -> torch.Tensor:
+    """The candidates with the palm kept clear of the seen target points (:func:`palm_clearance_backoff`):
+    each backed off as far as needed, those needing more than ``max_backoff_m`` moved to the end (in their
+    order). Shape: (K, 4, 4), (N, 3) -> (K, 4, 4)."""
+    from quadwbg_ms.control.manipulation.planning import offset_along_approach
+
+    if cloud_world is None or len(cloud_world) == 0 or len(candidates) == 0:
+        return candidates
+    need = palm_clearance_backoff(candidates, cloud_world.to(candidates), margin_m, max_backoff_m, finger_margin_m)
+    ok = torch.isfinite(need)
+    moved = offset_along_approach(candidates, -torch.where(ok, need, torch.zeros_like(need)))
+    return torch.cat([moved[ok], candidates[~ok]])

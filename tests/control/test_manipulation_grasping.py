@@ -280,3 +280,72 @@ def test_oracle_pickup_one_trial(tmp_path):
     doc = run(tmp_path, 1, categories=("Ball",), heights=(0.0,))
     assert (tmp_path / "pickup_oracle.json").exists()
     assert doc["per_category"]["Ball"]["0.00"]["trials"] == 1
+
+
+def _tilted_down(xyz, tilt_rad):
+    """Top-down TCP pose leaning ``tilt_rad`` about its closing axis (y): the approach gets an x part."""
+    import math
+
+    c, s = math.cos(tilt_rad), math.sin(tilt_rad)
+    rot_y = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], dtype=DT)
+    return make_pose(DOWN @ rot_y, torch.tensor(xyz, dtype=DT))
+
+
+def test_tilted_top_down_grasps_descend_vertically(planner):
+    """A top-down grasp leaning 0.4 rad gets its pre-grasp straight above it (a cup-rim grasp's inner finger
+    swept over the far rim on the tilted line); a side grasp still backs off along its approach."""
+    from quadwbg_ms.control.manipulation.planning import PlannerConfig, backed_off, descends_vertically
+
+    g = _tilted_down([0.6, 0.0, 0.30], 0.4)
+    assert abs(float(g[0, 0])) > 0.3  # leaning
+    side = make_pose(torch.eye(3, dtype=DT), torch.tensor([0.6, 0.0, 0.30], dtype=DT))
+    both = torch.stack([g, side])
+    vertical = descends_vertically(both, planner.config.vertical_descent_rad)
+    assert vertical.tolist() == [True, False]
+    pre = backed_off(both, 0.1, vertical)
+    assert torch.allclose(pre[0, :3, 3], g[:3, 3] + torch.tensor([0.0, 0.0, 0.1], dtype=DT))
+    assert torch.allclose(pre[1, :3, 3], side[:3, 3] - 0.1 * side[:3, 0])
+    assert torch.equal(pre[:, :3, :3], both[:, :3, :3])  # same hand orientation
+    assert not descends_vertically(both, 0.0).any()
+    plan = planner.plan(_ready(), g[None, None], _base(), with_floor(None, 1))
+    assert plan.failure.tolist() == [GraspFailure.NONE] and plan.descend_vertically.tolist() == [True]
+    tcp_pre = _base()[0] @ planner.chain.fk(plan.q_pre)[0]
+    assert torch.allclose(tcp_pre[:3, 3], g[:3, 3] + torch.tensor([0.0, 0.0, 0.1], dtype=DT), atol=4e-3)
+    # the executor descends on the same vertical line
+    ex = GraspExecutor(planner, 1)
+    ex.start(torch.tensor([True]), g[None], _ready(), plan.q_pre, with_floor(None, 1), plan)
+    ex.stage[:] = int(Stage.DESCEND)
+    ex.progress[:] = 0.04
+    target = _base()[0] @ ex._targets(_base())[0]
+    assert torch.allclose(target[:3, 3], g[:3, 3] + torch.tensor([0.0, 0.0, 0.06], dtype=DT), atol=1e-9)
+    along = GraspPlanner(planner.chain, planner.collision, PlannerConfig(vertical_descent_rad=0.0))
+    pre_along = along.body_frame_waypoints(g[None], _base())["pre"][0]
+    assert torch.allclose(pre_along[:3, 3], g[:3, 3] - 0.1 * g[:3, 0] - _base()[0, :3, 3])
+
+
+def test_vertical_descent_falls_back_to_the_approach_line(planner):
+    """Where the vertical pre-grasp is not feasible, the same candidate is planned along its approach: the
+    chosen index is the caller's, the plan says which descent, and the executor follows it."""
+    from quadwbg_ms.control.manipulation.planning import PlannerConfig
+
+    class NoVertical(GraspPlanner):  # as if every vertical pre-grasp were out of reach
+        def _plan(self, q_now, grasps_world, base_world, supports, valid, vertical):
+            return super()._plan(q_now, grasps_world, base_world, supports, valid & ~vertical, vertical)
+
+    g = _tilted_down([0.6, 0.0, 0.30], 0.4)
+    far = _grasp([3.0, 0.0, 0.30])  # out of reach either way
+    cands = torch.stack([far, g])[None]
+    fallback = NoVertical(planner.chain, planner.collision, planner.config)
+    plan = fallback.plan(_ready(), cands, _base(), with_floor(None, 1))
+    assert plan.index.tolist() == [1] and plan.descend_vertically.tolist() == [False]
+    assert plan.candidate_failure.tolist() == [[GraspFailure.IK_FAILURE, GraspFailure.NONE]]
+    tcp_pre = _base()[0] @ planner.chain.fk(plan.q_pre)[0]
+    assert torch.allclose(tcp_pre[:3, 3], g[:3, 3] - 0.1 * g[:3, 0], atol=4e-3)
+    ex = GraspExecutor(fallback, 1)
+    ex.start(torch.tensor([True]), g[None], _ready(), plan.q_pre, with_floor(None, 1), plan)
+    assert ex.vertical.tolist() == [False]
+    plain = planner.plan(_ready(), cands, _base(), with_floor(None, 1))
+    assert plain.index.tolist() == [1] and plain.descend_vertically.tolist() == [True]
+    assert plain.candidate_failure.tolist() == plan.candidate_failure.tolist()
+    off = GraspPlanner(planner.chain, planner.collision, PlannerConfig(vertical_descent_rad=0.0))
+    assert off.plan(_ready(), cands, _base(), with_floor(None, 1)).descend_vertically.tolist() == [False]

@@ -118,3 +118,43 @@ def test_deeper_copies_only_for_top_down_grasps_above_the_centre():
     assert [round(float(z), 3) for z in out[:, 2, 3]] == [0.2, 0.23, 0.12, 0.13]
     assert torch.equal(out[1:], grasps)
     assert torch.equal(with_deeper_copies(grasps, torch.zeros(3, dtype=DT), ()), grasps)
+
+
+def test_palm_clearance_backs_grasps_off_a_rim_under_the_palm():
+    """A cup-rim grasp whose palm front (4 cm behind the TCP) would sit 5 mm above the rim is backed off
+    until it is 1 cm clear; one that would need more than the limit goes last; points beside the palm do
+    not count."""
+    from quadwbg_ms.eval.pickup_oracle import with_palm_clearance
+    from quadwbg_ms.eval.pickup_oracle_rank import palm_clearance_backoff
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    rim = torch.tensor([[0.02, 0.0, 0.10], [-0.02, 0.01, 0.10]], dtype=DT)
+    shallow = make_pose(down, torch.tensor([0.0, 0.0, 0.055], dtype=DT))  # palm front at 0.095
+    deep = make_pose(down, torch.tensor([0.0, 0.0, 0.01], dtype=DT))  # palm front at 0.05: 6 cm to back off
+    clear = make_pose(down, torch.tensor([0.0, 0.0, 0.08], dtype=DT))  # palm front at 0.12
+    need = palm_clearance_backoff(torch.stack([shallow, deep, clear]), rim, 0.01, 0.03)
+    assert float(need[0]) == pytest.approx(0.015)
+    assert torch.isinf(need[1]) and float(need[2]) == 0.0
+    out = with_palm_clearance(torch.stack([deep, shallow, clear]), rim, 0.01, 0.03)
+    assert [round(float(z), 3) for z in out[:, 2, 3]] == [0.07, 0.08, 0.01]
+    beside = rim + torch.tensor([0.2, 0.0, 0.0], dtype=DT)
+    assert float(palm_clearance_backoff(shallow[None], beside, 0.01, 0.03)[0]) == 0.0
+    assert torch.equal(with_palm_clearance(shallow[None], None, 0.01, 0.03), shallow[None])
+
+
+def test_finger_clearance_backs_a_rim_grasp_off_the_bowls_bottom():
+    """The inner finger of a bowl-rim grasp (open: its inner face 4.25 cm from the TCP) with the bowl's
+    inside bottom 5 mm ahead of its tip is backed off until the tip is 1 cm clear; between the fingers
+    (the wall) nothing counts."""
+    from quadwbg_ms.eval.pickup_oracle_rank import palm_clearance_backoff
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    grasp = make_pose(down, torch.tensor([0.0, 0.0, 0.03], dtype=DT))  # fingertips at 0.015
+    bottom = torch.tensor([[0.0, -0.048, 0.01]], dtype=DT)  # under the right finger, 5 mm below its tip
+    wall = torch.tensor([[0.0, 0.02, 0.02]], dtype=DT)  # between the pads
+    assert float(palm_clearance_backoff(grasp[None], bottom, 0.01, 0.03)[0]) == 0.0  # palm only
+    need = palm_clearance_backoff(grasp[None], torch.cat([bottom, wall]), 0.01, 0.03, finger_margin_m=0.01)
+    assert float(need[0]) == pytest.approx(0.005)
+    assert float(palm_clearance_backoff(grasp[None], wall, 0.01, 0.03, finger_margin_m=0.01)[0]) == 0.0

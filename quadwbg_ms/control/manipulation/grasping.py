@@ -6,7 +6,8 @@ to the body's small motions while it stands. Stages per env:
 
 ``APPROACH``  straight joint-space line towards the pre-grasp IK solution (re-solved each step,
               warm-started; the line the planner checked), fastest joint at ``max_joint_speed_rad_s``;
-``DESCEND``   the TCP target slides along the approach axis from the pre-grasp to the grasp at
+``DESCEND``   the TCP target slides along the approach axis (straight down where the plan chose the
+              vertical descent, :attr:`GraspPlan.descend_vertically`) from the pre-grasp to the grasp at
               ``descend_speed_m_s`` (IK each step);
 ``CLOSE``     gripper closed for ``close_steps``, holding the grasp pose; then ``held_after_close``
               is recorded (both pads in contact);
@@ -31,8 +32,9 @@ import torch
 from quadwbg_ms.control.manipulation.planning import (
     GraspFailure,
     GraspPlanner,
+    backed_off,
+    descends_vertically,
     lifted,
-    offset_along_approach,
     solve_with_fallback,
 )
 from quadwbg_ms.reach.ik import IKConfig
@@ -128,6 +130,8 @@ class GraspExecutor:
         """Heights of ``lift_q`` (m). Shape: (W+1,)."""
         self.lift_max = torch.full((n,), planner.config.lift_m, dtype=dt)
         """Height the lift goes to per env (m)."""
+        self.vertical = torch.zeros(n, dtype=torch.bool)
+        """Per env: the approach and descent run straight down from above the grasp (else along its approach)."""
 
     @property
     def active(self) -> torch.Tensor:
@@ -156,6 +160,9 @@ class GraspExecutor:
         self.failure[mask] = int(GraspFailure.NONE)
         self.held_after_close[mask] = False
         self.supports = supports
+        rule = descends_vertically(self.grasp_world, self.planner.config.vertical_descent_rad)
+        chosen = plan.descend_vertically if plan is not None and plan.descend_vertically is not None else rule
+        self.vertical[mask] = chosen[mask]
         lift_path = plan is not None and plan.q_lift is not None
         self.has_lift_path[mask] = lift_path
         self.lift_max[mask] = self.planner.config.lift_m
@@ -181,12 +188,11 @@ class GraspExecutor:
         """Body-frame TCP target of each env's stage. Shape: (N, 4, 4) -> (N, 4, 4)."""
         pc = self.planner.config
         inv = invert_pose(base_world)
-        g = inv @ self.grasp_world
         st = self.stage
         back = torch.where(st == int(Stage.APPROACH), torch.full_like(self.progress, pc.pre_grasp_m),
                            torch.where(st == int(Stage.DESCEND), (pc.pre_grasp_m - self.progress).clamp_min(0.0),
                                        torch.zeros_like(self.progress)))
-        target = offset_along_approach(g, -back)
+        target = inv @ backed_off(self.grasp_world, back, self.vertical)
         rise = torch.where(st >= int(Stage.LIFT), self.progress, torch.zeros_like(self.progress))
         up = inv @ lifted(self.grasp_world, rise)
         raise_mask = st >= int(Stage.LIFT)

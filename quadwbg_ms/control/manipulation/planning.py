@@ -3,7 +3,9 @@
 For each candidate grasp ``G`` (a TCP pose, x = approach, held in the world) and the current body
 pose ``B``, the body-frame waypoints are
 
-* pre-grasp ``P = B^-1 G T_x(-pre_grasp_m)`` (backed off along the approach),
+* pre-grasp ``P = B^-1 G T_x(-pre_grasp_m)`` (backed off along the approach; for grasps within
+  ``vertical_descent_rad`` of straight down first ``P = B^-1 T_z(pre_grasp_m) G``, straight above the
+  grasp, the approach line along world z, and where that is not feasible the line along the approach),
 * approach line: ``approach_waypoints`` poses from ``P`` to ``B^-1 G``,
 * lift line: ``lift_waypoints`` poses from ``B^-1 G`` to ``B^-1 T_z(lift_m) G`` (world up),
   upright where IK solves it, else position-first (the hand tilts, :attr:`PlannerConfig.lift_ik`).
@@ -97,6 +99,11 @@ class PlannerConfig:
     """Largest joint change between consecutive line waypoints (larger = branch switch)."""
     support_margin_m: float = 0.0
     """Clearance of the arm spheres from the supports and the floor (m)."""
+    vertical_descent_rad: float = 0.785
+    """Grasps whose approach is within this angle of straight down get their pre-grasp straight above the
+    grasp (``pre_grasp_m`` world up, same hand orientation) and descend vertically instead of along their
+    tilted approach: descending along a tilted approach, the inner finger of a cup-rim grasp swept over the
+    far rim and knocked the cup over. 0 = always along the approach."""
     check_lift: bool = True
     """Also collision-check the solved waypoints of the lift line (the executor checks every command it
     sends and stops on a hit: a lift through the body model had stopped held bowls)."""
@@ -122,6 +129,9 @@ class GraspPlan:
     """Highest lift height solved continuously from the grasp on that line (m). Shape: (N,)."""
     lift_heights_m: torch.Tensor | None = None
     """Heights of the lift waypoints above the grasp (m). Shape: (W,)."""
+    descend_vertically: torch.Tensor | None = None
+    """Per env: the chosen candidate's pre-grasp is straight above it (True) or back along its approach
+    (False; see :attr:`PlannerConfig.vertical_descent_rad`). Shape: (N,) bool."""
 
 
 def solve_with_fallback(chain: ArmChain, target: torch.Tensor, q_init: torch.Tensor, ik: IKConfig,
@@ -155,6 +165,22 @@ def offset_along_approach(pose: torch.Tensor, distance_m: torch.Tensor | float) 
     out = pose.expand(*t.shape[:-1], 4, 4).clone()
     out[..., :3, 3] = t
     return out
+
+
+def descends_vertically(grasps_world: torch.Tensor, max_tilt_rad: float) -> torch.Tensor:
+    """Grasps (world) whose approach is within ``max_tilt_rad`` of straight down. Shape: (..., 4, 4) -> (...,)."""
+    import math
+
+    return grasps_world[..., 2, 0] < -math.cos(max_tilt_rad) if max_tilt_rad > 0 else \
+        torch.zeros(grasps_world.shape[:-2], dtype=torch.bool)
+
+
+def backed_off(grasps_world: torch.Tensor, distance_m: torch.Tensor | float, vertical: torch.Tensor) -> torch.Tensor:
+    """Grasps (world) moved ``distance_m`` back: straight up where ``vertical``, else back along their
+    approach. Shape: (..., 4, 4), broadcastable distance, (...,) bool -> (..., 4, 4)."""
+    along = offset_along_approach(grasps_world, -torch.as_tensor(distance_m, dtype=grasps_world.dtype))
+    up = lifted(grasps_world, distance_m)
+    return torch.where(vertical[..., None, None], up, along)
 
 
 def lifted(pose_world: torch.Tensor, height_m: torch.Tensor | float) -> torch.Tensor:
@@ -228,13 +254,38 @@ class GraspPlanner:
             supports: supports and floor per env (see :func:`with_floor`).
             candidate_valid: padding mask of the candidates. Shape: (E, K) bool.
         """
+        dt = self.chain.placements.dtype
+        e, k = grasps_world.shape[:2]
+        grasps_world = grasps_world.to(dt)
+        valid = torch.ones(e, k, dtype=torch.bool) if candidate_valid is None else candidate_valid.clone()
+        vertical = descends_vertically(grasps_world, self.config.vertical_descent_rad)  # (E, K)
+        if not bool(vertical.any()):
+            return self._plan(q_now, grasps_world, base_world, supports, valid, vertical)
+        # each candidate twice: descending vertically first, then along its approach (where the vertical
+        # pre-grasp is out of reach); the second copy only for the candidates that have a vertical one
+        both = torch.stack([vertical, torch.zeros_like(vertical)], -1).reshape(e, 2 * k)
+        valid2 = valid.repeat_interleave(2, 1)
+        valid2[:, 1::2] &= vertical
+        p = self._plan(q_now, grasps_world.repeat_interleave(2, 1), base_world, supports, valid2, both)
+        rows = torch.arange(e)
+        chosen = p.index >= 0
+        index = torch.where(chosen, p.index // 2, p.index)
+        pair = p.candidate_failure.view(e, k, 2)
+        reason = pair[..., 0].clone()
+        for code in (GraspFailure.IK_FAILURE, GraspFailure.COLLISION, GraspFailure.NONE):  # the further copy
+            reason[(pair == int(code)).any(-1)] = int(code)
+        return GraspPlan(index, p.failure, p.q_pre, p.q_grasp, reason, p.q_lift, p.lift_ok_m, p.lift_heights_m,
+                         both[rows, p.index.clamp_min(0)] & chosen)
+
+    def _plan(self, q_now: torch.Tensor, grasps_world: torch.Tensor, base_world: torch.Tensor,
+              supports: SupportBoxes, valid: torch.Tensor, vertical: torch.Tensor) -> GraspPlan:
+        """:meth:`plan` with the descent of each candidate given (``vertical``: straight down from above it,
+        else along its approach). Shape: (E, 6), (E, K, 4, 4), (E, 4, 4), boxes, (E, K) bool, (E, K) bool."""
         c = self.config
         dt = self.chain.placements.dtype
         e, k = grasps_world.shape[:2]
         q_now, grasps_world, base_world = q_now.to(dt), grasps_world.to(dt), base_world.to(dt)
-        valid = torch.ones(e, k, dtype=torch.bool) if candidate_valid is None else candidate_valid.clone()
-        g_body = invert_pose(base_world)[:, None] @ grasps_world  # (E, K, 4, 4)
-        pre = offset_along_approach(g_body, -c.pre_grasp_m)
+        pre = invert_pose(base_world)[:, None] @ backed_off(grasps_world, c.pre_grasp_m, vertical)
         seeds = torch.cat([q_now[:, None], torch.tensor(c.seeds, dtype=dt)[None].expand(e, -1, -1)], 1)  # (E, S, 6)
         s = seeds.shape[1]
         res = solve_ik_batch(self.chain, pre[:, :, None].expand(e, k, s, 4, 4).reshape(-1, 4, 4),
@@ -244,7 +295,8 @@ class GraspPlanner:
         collide = self.in_collision(q_pre.reshape(e, k * s, 6), base_world, supports).view(e, k, s)
         # approach and lift lines, only from the pre-grasp solutions that passed so far
         frac = torch.linspace(0.0, 1.0, c.approach_waypoints, dtype=dt)
-        line = offset_along_approach(g_body[:, :, None], -c.pre_grasp_m * (1.0 - frac))  # (E, K, W, 4, 4)
+        line = invert_pose(base_world)[:, None, None] @ backed_off(
+            grasps_world[:, :, None], c.pre_grasp_m * (1.0 - frac), vertical[:, :, None])  # (E, K, W, 4, 4)
         lift_h = torch.linspace(0.0, c.lift_m, c.lift_waypoints + 1, dtype=dt)[1:]
         lift_body = invert_pose(base_world)[:, None, None] @ lifted(grasps_world[:, :, None], lift_h)
         line_ok = torch.zeros(e, k, s, dtype=torch.bool)
@@ -297,13 +349,14 @@ class GraspPlanner:
         n_ok = ok_chosen.sum(-1)
         lift_ok_m = torch.where(n_ok > 0, lift_h[(n_ok - 1).clamp_min(0)], torch.zeros((), dtype=dt))
         return GraspPlan(index, failure, q_pre[rows, pick, seed[rows, pick]], q_grasp, reason,
-                         q_lift_all[rows, pick, seed[rows, pick]], lift_ok_m, lift_h)
+                         q_lift_all[rows, pick, seed[rows, pick]], lift_ok_m, lift_h, vertical[rows, pick] & has)
 
     def body_frame_waypoints(self, grasp_world: torch.Tensor, base_world: torch.Tensor) -> dict[str, torch.Tensor]:
         """Pre-grasp, grasp and lifted poses of grasps in the body frame. Shape: (E, 4, 4) each."""
         inv = invert_pose(base_world.to(grasp_world))
         g = inv @ grasp_world
-        return dict(pre=offset_along_approach(g, -self.config.pre_grasp_m), grasp=g,
+        vertical = descends_vertically(grasp_world, self.config.vertical_descent_rad)
+        return dict(pre=inv @ backed_off(grasp_world, self.config.pre_grasp_m, vertical), grasp=g,
                     lift=inv @ lifted(grasp_world, self.config.lift_m))
 
 

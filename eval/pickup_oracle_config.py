@@ -1,0 +1,64 @@
+"""Settings of ``quadwbg eval pickup --planner oracle`` (:mod:`quadwbg_ms.eval.pickup_oracle`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class PickupOracleConfig:
+    """Settings of the oracle-base pick-up evaluation."""
+
+    camera_resolution: str = "424x240"
+    """Wrist camera resolution."""
+    tracking_high_level_steps: int = 3
+    """Planning steps of tracking before giving up on a switch (each: 8 env steps + one detection)."""
+    settle_steps: int = 25
+    """Env steps standing still after the placement before the first frame."""
+    max_candidates: int = 12
+    """Detected grasps passed to the switch and the planner (best scores first)."""
+    max_grasp_steps: int = 450
+    """Env steps of the grasping phase before the trial ends."""
+    max_pool: int = 24
+    """Grasps kept over the tracking detections (newest first)."""
+    centre_xy: str = "box"
+    """Horizontal centre estimate of the target: ``box`` (the middle of the smallest rectangle around the
+    seen points seen from above: the task measures from the bounding-box centre, and a drill's points
+    crowd its body) or ``mean`` (their mean)."""
+    near_centre_m: float = 0.06
+    """Grasps with the TCP this close to the target's centre estimate are preferred (see ``_rank``)."""
+    push_in_m: tuple[float, ...] = (0.03,)
+    """Extra depths along the approach (m) of deeper copies of top-down candidates (approach within 45 deg of
+    straight down) whose TCP stays at or above the centre estimate when pushed in, each tried just before
+    its candidate: a tall can or box grasped at its top gets more of the pads on its sides (and the TCP
+    nearer its centre); a ball or a low box does not qualify."""
+    palm_margin_m: float = 0.01
+    """Each candidate is backed off along its approach until no seen target point is within this of the
+    gripper's palm (:func:`with_palm_clearance`; a candidate needing more than ``palm_max_backoff_m`` is
+    tried after the others); a negative value turns it off."""
+    palm_max_backoff_m: float = 0.03
+    """Largest back-off for the palm's clearance (m)."""
+    finger_margin_m: float = 0.01
+    """With the palm's clearance, seen target points this close ahead of an open finger's tip also back the
+    candidate off (a bowl's inside bottom under the inner finger of a rim grasp); 0: the palm only."""
+    back_off_m: tuple[float, ...] = (0.015, 0.03)
+    """Back-offs along the approach of the extra, shallower copies of the candidates (m)."""
+    plan_without_switch: bool = True
+    """When no grasp reached the RM threshold during tracking, plan over the grasps anyway (the base
+    is fixed in this evaluation, so the planner's IK + collision check decides); False: ``unreachable``."""
+    object_settle_steps: int = 200
+    """Most env steps after the reset (robot standing in its reset pose) for the object to come to rest
+    before the base is chosen: an object spawned in an unstable pose (the upright lemon) falls over in
+    ~2 s and rolled away from the detected grasp. Its resting height is then taken again
+    (:meth:`PickUpEnv.record_rest_height`)."""
+    min_object_settle_steps: int = 100
+    """Fewest env steps of that wait: an upright lemon can sit still for 10 steps before it tips over."""
+    base_check_candidates: int = 24
+    """Standable GORM candidates (nearest first) on which the planner checks the oracle grasp and its
+    yaw variants; the base is the nearest with the most plannable variants (0: the nearest, unchecked)."""
+    max_placements: int = 2
+    """Bases tried per trial: when the planner finds no feasible detected grasp (before any contact),
+    the robot is placed at the next base choice (>= 0.1 m away) and perception starts again."""
+    success_rule: str = "tcp_distance"
+    """The task's success rule giving ``outcome`` (``tcp_distance`` or ``grasped``, see
+    ``quadwbg_ms.tasks.pickup.SUCCESS_RULES``); both are recorded (``outcome_<rule>``)."""
