@@ -457,11 +457,19 @@ def _centre_estimate(obj: np.ndarray, viewpoint: np.ndarray, behind: float,
     centroid = obj.mean(axis=0)
     if behind == 0:
         return centroid
-    view = centroid - viewpoint
+    view, depth, plane = _mirror_plane(obj, viewpoint, depth_quantile)
+    return centroid + behind * (plane - float(depth.mean())) * view
+
+
+def _mirror_plane(obj: np.ndarray, viewpoint: np.ndarray,
+                  depth_quantile: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The viewing direction (viewpoint to the visible centroid, unit), each visible point's depth along
+    it and the depth of the mirror plane (the ``depth_quantile`` of those depths) of
+    :func:`_mirror_unseen_back`. Shape: (N, 3) -> (3,), (N,), float"""
+    view = obj.mean(axis=0) - viewpoint
     view /= max(float(np.linalg.norm(view)), 1e-9)
     depth = (obj - viewpoint) @ view
-    plane = float(np.quantile(depth, depth_quantile))
-    return centroid + behind * (plane - float(depth.mean())) * view
+    return view, depth, float(np.quantile(depth, depth_quantile))
 
 
 def _mirror_unseen_back(obj: np.ndarray, viewpoint: np.ndarray, depth_quantile: float = 0.95) -> np.ndarray:
@@ -474,9 +482,5 @@ def _mirror_unseen_back(obj: np.ndarray, viewpoint: np.ndarray, depth_quantile: 
 
     Shape: (N, 3) -> (N, 3)
     """
-    centroid = obj.mean(axis=0)
-    view = centroid - viewpoint
-    view /= max(float(np.linalg.norm(view)), 1e-9)
-    depth = (obj - viewpoint) @ view
-    plane = float(np.quantile(depth, depth_quantile))
+    view, depth, plane = _mirror_plane(obj, viewpoint, depth_quantile)
     return obj + 2.0 * (plane - depth)[:, None] * view[None]
