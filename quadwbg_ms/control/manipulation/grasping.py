@@ -160,8 +160,8 @@ class GraspExecutor:
         self.failure[mask] = int(GraspFailure.NONE)
         self.held_after_close[mask] = False
         self.supports = supports
-        rule = descends_vertically(self.grasp_world, self.planner.config.vertical_descent_rad)
-        chosen = plan.descend_vertically if plan is not None and plan.descend_vertically is not None else rule
+        chosen = plan.descend_vertically if plan is not None and plan.descend_vertically is not None else \
+            descends_vertically(self.grasp_world, self.planner.config.vertical_descent_rad)
         self.vertical[mask] = chosen[mask]
         lift_path = plan is not None and plan.q_lift is not None
         self.has_lift_path[mask] = lift_path
