@@ -224,6 +224,8 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
         raise ValueError(f"reacquire_from must be 'cylinder' or 'hull', got {cfg.reacquire_from!r}")
     if cfg.grasp_start not in ("rest", "switch"):
         raise ValueError(f"grasp_start must be 'rest' or 'switch', got {cfg.grasp_start!r}")
+    if cfg.max_replans < 0:
+        raise ValueError(f"max_replans must be >= 0, got {cfg.max_replans}")
     if not 0.0 <= cfg.switch_threshold <= 1.0:
         raise ValueError(f"switch_threshold must be in [0, 1], got {cfg.switch_threshold}")
     checkpoints = Path(checkpoints_dir) if checkpoints_dir else assets_dir() / "checkpoints"

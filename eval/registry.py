@@ -136,8 +136,6 @@ def _pickup(cfg: PickupEval) -> None:
 
     if cfg.planner not in PLANNERS:
         raise ValueError(f"unknown --planner {cfg.planner!r}; valid: 'oracle', 'gorm', 'vbc'")
-    if cfg.max_replans < 0:
-        raise ValueError(f"--max-replans must be >= 0, got {cfg.max_replans}")
     planners = ("gorm", "vbc") if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
     run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
         seed=cfg.seed, workers=cfg.workers, backend=cfg.backend, checkpoints_dir=_checked_dir(cfg.checkpoints_dir),

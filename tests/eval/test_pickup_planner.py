@@ -69,6 +69,8 @@ def test_bad_input(tmp_path):
         run(tmp_path, 1, config=PickupPlannerConfig(reacquire_from="nope"))
     with pytest.raises(ValueError, match="grasp_start"):
         run(tmp_path, 1, config=PickupPlannerConfig(grasp_start="nope"))
+    with pytest.raises(ValueError, match="max_replans"):
+        run(tmp_path, 1, config=PickupPlannerConfig(max_replans=-1))
     with pytest.raises(ValueError, match="switch_threshold"):
         run(tmp_path, 1, config=PickupPlannerConfig(switch_threshold=1.5))
     assert not list(tmp_path.iterdir())  # nothing written before the checks
