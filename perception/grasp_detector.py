@@ -14,7 +14,10 @@ candidates only; with gravity known, those whose fingers reach below the support
 first): reject those whose fingers, palm or approach corridor hit the scene or the target's
 mirrored unseen back (ignored if it blocks every grasp), or that would squeeze scene points. Then threshold
 (without the centring term), score, NMS. Every stage is one batched numpy operation over
-candidates x points.
+candidates x points; stage 1 computes the points' coordinates once per rotation and anchor
+(the centre depths only shift them along the approach) and scores the contacts
+(:func:`~.grasp_contacts.contact_quality`) only on the candidates that fit the opening and miss
+the target, over their pads' points alone.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import EmptyCloudError
+from .grasp_contacts import contact_quality
 from .grasp_group import GraspGroup
 from .gripper import GripperGeometry
 from .pointcloud import crop_ball, estimate_normals, min_area_rectangle_axes, voxel_downsample
@@ -254,8 +258,8 @@ class AntipodalGraspDetector:
             _capped_downsample(crop_ball(np.asarray(scene_points, float), centroid, reach), c.scene_voxel_m,
                                c.max_scene_points)
 
-        R, t = self._candidates(obj, normals, vp, down)
-        R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, t, down)
+        R, anchors = self._candidates(obj, normals, vp, down)
+        R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, anchors, down)
         if len(t) == 0:
             return GraspGroup()
         view = t - vp
@@ -301,7 +305,8 @@ class AntipodalGraspDetector:
 
     def _candidates(self, obj: np.ndarray, normals: np.ndarray, vp: np.ndarray, down: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray]:
-        """Candidate rotations (C, 3, 3) and centres (C, 3)."""
+        """Candidate rotations (M, 3, 3) and their anchors (M, 3); each is pushed into the surface
+        by every one of ``centre_depths_m`` in stage 1."""
         c = self.config
         rng = np.random.default_rng(c.seed)
         k = min(c.num_anchors, obj.shape[0])
@@ -334,82 +339,51 @@ class AntipodalGraspDetector:
             closing = np.concatenate([closing, lateral], axis=1)
         a = np.broadcast_to(approaches[:, None], closing.shape)
         R = np.stack([a, closing, np.cross(a, closing)], axis=-1).reshape(-1, 3, 3)  # columns
-        depths = np.asarray(c.centre_depths_m)
-        t = anchors[:, None, None] + depths[None, None, :, None] * a[:, :, None]  # (A, r, d, 3)
-        R = np.repeat(R, len(depths), axis=0)
-        return R, t.reshape(-1, 3)
+        return R, np.repeat(anchors, closing.shape[1], axis=0)
 
-    def _fit_width_and_quality(self, obj, normals, vp, R, t, down=None):
-        """Stage 1: width, re-centring and antipodal quality from the target points alone."""
+    def _fit_width_and_quality(self, obj, normals, vp, R, anchors, down=None):
+        """Stage 1: width, re-centring and antipodal quality from the target points alone.
+
+        Every rotation ``R`` (Shape: (M, 3, 3)) at its anchor (Shape: (M, 3)) is tried at each
+        of the ``centre_depths_m`` along its approach: C = M x D candidates, which share their
+        coordinates across the approach (a depth only shifts x). The width and the re-centred
+        gripper's collision with the target's own points are found for every candidate; the
+        contact quality (most of the work) only for those that fit the opening and do not hit
+        the target. Returns the survivors' ``R``, re-centred centres, width and quality.
+        """
         c, g = self.config, self.config.gripper
-        x, y, z = _gripper_coords(obj, R, t)  # each (C, N)
-        slab = (np.abs(z) < g.finger_height_m / 2) & (x > c.fingertip_depth_m - g.finger_length_m) \
-            & (x < c.fingertip_depth_m) & (np.abs(y) < g.max_width_m / 2 + g.finger_thickness_m)
-        count = slab.sum(axis=1)
-        y_min = np.where(slab, y, np.inf).min(axis=1)
-        y_max = np.where(slab, y, -np.inf).max(axis=1)
-        ok = count >= c.min_inner_points
-        y_min, y_max = np.where(ok, y_min, 0.0), np.where(ok, y_max, 0.0)
+        depths = np.asarray(c.centre_depths_m)
+        x0, y, z = _gripper_coords(obj, R, anchors)  # each (M, N), x from the anchor
+        across = (np.abs(z) < g.finger_height_m / 2) & (np.abs(y) < g.max_width_m / 2 + g.finger_thickness_m)
+        # pads at x in (fingertip - finger length, fingertip) from a centre pushed d in
+        slab = np.stack([across & (x0 > d + c.fingertip_depth_m - g.finger_length_m) & (x0 < d + c.fingertip_depth_m)
+                         for d in depths], axis=1)  # (M, D, N)
+        count = slab.sum(axis=2)
+        y_min = np.where(slab, y[:, None], np.inf).min(axis=2)
+        y_max = np.where(slab, y[:, None], -np.inf).max(axis=2)
         width = y_max - y_min + 2 * c.width_margin_m
         # The target must end inside the opening: points in the outer finger-thickness band of
         # the search window mean it continues beyond the fingers' reach.
-        ok &= (width <= g.max_width_m) & (y_max < g.max_width_m / 2) & (y_min > -g.max_width_m / 2)
-        # Contact normals in the gripper frame. Single-view clouds miss the true contacts of
-        # curved objects (they sit at the silhouette), so alignment is measured on the normal's
-        # lateral part (closing + pad-normal components); the approach component only says
-        # that the surface still turns towards the pads beyond the visible points.
-        n_y = (R[:, :, 1] @ normals.T).astype(np.float32)  # (C, N)
-        n_z = (R[:, :, 2] @ normals.T).astype(np.float32)
-        lateral = np.sqrt(n_y * n_y + n_z * n_z) + 1e-6
-        view_dir = obj - vp
-        view_dir /= np.linalg.norm(view_dir, axis=1, keepdims=True)
-        facing = np.clip(-np.einsum("nk,nk->n", normals, view_dir), 0.0, 1.0)[None]
-        cos_cone = float(np.cos(np.arctan(c.friction_coefficient)))
-        confidence = lateral >= c.min_lateral_normal
-        bands, aligns, seen_q, patch, length = [], [], [], [], []
-        for sign, extreme in ((-1.0, y_min), (1.0, y_max)):
-            band = slab & (np.abs(y - extreme[:, None]) <= c.contact_band_m)
-            align = np.clip((sign * n_y / lateral - cos_cone) / (1.0 - cos_cone), 0.0, 1.0)
-            seen = band & confidence
-            seen_q.append(np.where(seen, align, 0.0).sum(axis=1) / np.maximum(seen.sum(axis=1), 1))
-            patch.append(np.clip(_band_extent(z, band) / c.min_contact_extent_m, 0.0, 1.0))
-            length.append(_band_extent(x, band))
-            bands.append(band)
-            aligns.append(align)
-        side_q = []
-        for i in (0, 1):
-            # an unseen contact face: the occluded-side prior, or parallel to a well-aligned
-            # seen face opposite (box sides, whose tops are seen but not their back faces)
-            unseen_q = np.maximum(c.occluded_side_prior * facing, c.parallel_face_prior * seen_q[1 - i][:, None])
-            q = np.where(confidence, aligns[i], unseen_q)
-            side_q.append(np.where(bands[i], q, 0.0).sum(axis=1) / np.maximum(bands[i].sum(axis=1), 1))
-        if down is not None:
-            # A thin sheet taken from above (a rim): its unseen back face is parallel to the seen one.
-            # (From above, the wall of a box is never a lone sheet: the box's top lies beside it.)
-            d = np.asarray(down, float) / np.linalg.norm(down)
-            n_x = (R[:, :, 0] @ normals.T).astype(np.float32)
-            slope = np.where(slab, n_x, 0.0).sum(axis=1) / np.maximum(count, 1)
-            # the inner wall of a bowl faces its centre (and may turn up); a solid's flank faces out
-            inner = np.sign(np.where(slab, n_y, 0.0).sum(axis=1)) \
-                * np.einsum("ck,ck->c", obj.mean(axis=0) - t, R[:, :, 1]) > 2.0 * c.thin_wall_m
-            rim = ((y_max - y_min) <= c.thin_wall_m) & (R[:, :, 0] @ d >= np.cos(c.thin_wall_max_tilt_rad)) \
-                & ((slope >= c.thin_wall_min_normal_along_approach) | inner) \
-                & (np.where(slab, x, np.inf).min(axis=1) - x.min(axis=1) <= c.thin_wall_top_tolerance_m)
-            side_q = [np.where(rim, np.maximum(side_q[i], c.thin_wall_prior * side_q[1 - i]), side_q[i])
-                      for i in (0, 1)]
-        engaged = np.clip(np.maximum(length[0], length[1]) / c.contact_length_m, 0.0, 1.0)
-        quality = np.minimum(side_q[0] * patch[0], side_q[1] * patch[1]) \
-            * ((1.0 - c.contact_length_weight) + c.contact_length_weight * engaged)
-        shift = np.where(ok, 0.5 * (y_min + y_max), 0.0)
-        t_new = t + shift[:, None] * R[:, :, 1]
-        width = np.clip(width, g.min_width_m, None)
+        ok = (count >= c.min_inner_points) & (width <= g.max_width_m) & (y_max < g.max_width_m / 2) \
+            & (y_min > -g.max_width_m / 2)
+        m, k = np.nonzero(ok)  # rotation and depth of each candidate that fits
+        shift = 0.5 * (y_min[m, k] + y_max[m, k])
+        width = np.clip(width[m, k], g.min_width_m, None)
+        x = x0[m] - depths[k].astype(np.float32)[:, None]
+        y, z, slab = y[m], z[m], slab[m, k]
         # the target's own visible points must not hit the re-centred gripper (cheap here, where
         # the coordinates exist; keeps such candidates from crowding stage 2)
         open_width = g.max_width_m if c.open_on_approach else None
         hit, _ = g.collision_and_inner((x, y - shift[:, None].astype(np.float32), z), width,
-                                       np.full(len(t), c.fingertip_depth_m), open_width)
-        ok &= ~hit.any(axis=1)
-        return R[ok], t_new[ok], width[ok], quality[ok]
+                                       np.full(len(m), c.fingertip_depth_m), open_width)
+        free = ~hit.any(axis=1)
+        m, k, shift, width = m[free], k[free], shift[free], width[free]
+        R = R[m]
+        t = anchors[m] + depths[k][:, None] * R[:, :, 0]
+        y_min, y_max = y_min[m, k], y_max[m, k]
+        quality = contact_quality(c, obj, normals, vp, R, t, (x[free], y[free], z[free]), slab[free],
+                                  y_min, y_max, down)
+        return R, t + shift[:, None] * R[:, :, 1], width, quality
 
     def _above_support(self, obj: np.ndarray, scene: np.ndarray, down: np.ndarray, R: np.ndarray,
                        t: np.ndarray, width: np.ndarray) -> np.ndarray:
@@ -442,12 +416,6 @@ class AntipodalGraspDetector:
             hit, inner = g.collision_and_inner(_gripper_coords(scene, R, t), width, depth, open_width)
             free &= ~hit.any(axis=1) & (inner.sum(axis=1) <= c.max_scene_points_inside)
         return free
-
-
-def _band_extent(coord: np.ndarray, band: np.ndarray) -> np.ndarray:
-    """Range of ``coord`` over each row's band points, 0 for an empty band. Shape: (C, N) -> (C,)"""
-    extent = np.where(band, coord, -np.inf).max(axis=1) - np.where(band, coord, np.inf).min(axis=1)
-    return np.where(band.any(axis=1), extent, 0.0)
 
 
 def _centre_estimate(obj: np.ndarray, viewpoint: np.ndarray, behind: float,
