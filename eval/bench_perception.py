@@ -84,8 +84,25 @@ def bench_stereo_speed(repeats: int = 15) -> dict:
     return out
 
 
+class _TimedDetector:
+    """Wraps a grasp detector and records the ms of each ``detect`` call (the detector alone,
+    without the target-cloud completion that the pipeline's ``grasps`` stage also counts)."""
+
+    def __init__(self, detector):
+        self.detector = detector
+        self.last_ms = float("nan")
+
+    def detect(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return self.detector.detect(*args, **kwargs)
+        finally:
+            self.last_ms = 1e3 * (time.perf_counter() - t0)
+
+
 def bench_trajectories(num_trajectories: int = 3, num_frames: int = 100) -> dict:
-    """Full pipeline over approach trajectories: IoU per frame and ms per stage."""
+    """Full pipeline over approach trajectories: IoU per frame and ms per stage (``grasps``: the
+    target cloud and its grasps; ``grasp_detection``: the detector's share of it)."""
     import open3d as o3d
 
     rig = SyntheticRig()
@@ -95,14 +112,16 @@ def bench_trajectories(num_trajectories: int = 3, num_frames: int = 100) -> dict
         target = targets[k % len(targets)]
         scene = tabletop_scene(target)
         p = Perception(PerceptionConfig())
+        timed = p.detector = _TimedDetector(p.detector)
         ious = []
         for i, T in enumerate(approach_trajectory(num_frames, seed=100 + k)):
             v = render_view(scene, rig, T, seed=i)
             if i == 0:
                 mask, grasps = p.reset(v.frame, Annotation.from_mask(v.seg_gt_rgb == TARGET_ID))
             else:
+                timed.last_ms = float("nan")
                 mask, grasps = p.step(v.frame)
-                timings.append(p.last_output.timings_ms)
+                timings.append({**p.last_output.timings_ms, "grasp_detection": timed.last_ms})
                 grasp_counts.append(len(grasps))
                 if i % 10 == 1:  # yardstick on the same raw masked cloud the detector got
                     raw = masked_cloud(p.last_output.depth_m, v.frame.K_ir, mask, 1, p.config.mask_erode_px)
@@ -114,13 +133,13 @@ def bench_trajectories(num_trajectories: int = 3, num_frames: int = 100) -> dict
         per_traj.append({"target": target, "frames": num_frames, "mean_iou": float(np.mean(ious)),
                          "min_iou": float(np.min(ious))})
         logger.info("trajectory %d (%s): mean IoU %.3f", k, target, per_traj[-1]["mean_iou"])
-    stage_ms = {key: float(np.median([t[key] for t in timings])) for key in timings[0]}
+    stage_ms = {key: float(np.nanmedian([t[key] for t in timings])) for key in timings[0]}
     stage_ms["open3d_normals_knn10"] = float(np.median(o3d_ms))
     return {
         "trajectories": per_traj,
         "mean_iou": float(np.mean([t["mean_iou"] for t in per_traj])),
         "stage_ms_424x240": stage_ms,
-        "stage_p90_ms_424x240": {key: float(np.percentile([t[key] for t in timings], 90)) for key in timings[0]},
+        "stage_p90_ms_424x240": {key: float(np.nanpercentile([t[key] for t in timings], 90)) for key in timings[0]},
         "masked_cloud_points_median": float(np.median(cloud_sizes)),
         "frames_with_grasps": float(np.mean(np.array(grasp_counts) > 0)),
     }
