@@ -164,26 +164,55 @@ def _maniskill_shard(job: tuple) -> dict:
     torch.set_num_threads(1)
     rm = load_or_build(RMConfig(), progress=False)
     out = maniskill_reachability(_policy_fn(name, Path(checkpoints)), height, count, first, rm)
-    return dict(out, name=name, height=height)
+    return dict(out, name=name, height=height, job=list(job))
+
+
+def _finished_shards(path: Path | None, jobs: list[tuple]) -> list[dict]:
+    """Shard results already in ``path`` (one JSON object per line) for any of ``jobs``."""
+    if path is None or not path.is_file():
+        return []
+    wanted = {json.dumps(list(j)) for j in jobs}
+    found: dict[str, dict] = {}
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:  # a line cut off by a crash
+            continue
+        key = json.dumps(r.get("job"))
+        if key in wanted:
+            found[key] = r
+    return list(found.values())
 
 
 def maniskill_table(policies: tuple[str, ...], heights: tuple[float, ...], trials: int, seed: int,
-                    checkpoints: Path, workers: int = 1, backend: str = "process") -> dict:
+                    checkpoints: Path, workers: int = 1, backend: str = "process",
+                    shards_path: Path | None = None) -> dict:
     """``maniskill_reachability`` of every policy and height, split into shards of at most
     ``MANISKILL_SHARD_TRIALS`` seeds run over ``workers`` processes (``eval.shards.map_jobs``).
-    Returns {policy: {str(height): summary}}; the seeds of each cell are seed..seed+trials-1."""
+    Each finished shard is appended to ``shards_path`` (JSON lines) when given, and shards
+    found there (same policy, checkpoints folder, height and seeds) are not run again: an
+    interrupted run resumes. Returns {policy: {str(height): summary}}; the seeds of each cell
+    are seed..seed+trials-1."""
     from quadwbg_ms.eval.shards import map_jobs, split_range
 
     chunks = split_range(seed, trials, max(1, -(-trials // MANISKILL_SHARD_TRIALS)))
     jobs = [(name, str(checkpoints), h, first, n) for name in policies for h in heights for first, n in chunks]
-    finished = [0]
+    parts = _finished_shards(shards_path, jobs)
+    done = {json.dumps(r["job"]) for r in parts}
+    todo = [j for j in jobs if json.dumps(list(j)) not in done]
+    if parts:
+        print(f"  ManiSkill: {len(parts)} of {len(jobs)} shards found in {shards_path}, {len(todo)} to run", flush=True)
+    finished = [len(parts)]
 
     def progress(r: dict) -> None:
         finished[0] += 1
+        if shards_path is not None:
+            with open(shards_path, "a") as f:
+                f.write(json.dumps(r) + "\n")
         print(f"  ManiSkill shard {finished[0]}/{len(jobs)}: {r['name']} at {r['height']} m, seeds "
               f"{r['seeds'][0]}-{r['seeds'][-1]}: mean {100 * r['mean']:.1f} %", flush=True)
 
-    parts = map_jobs(_maniskill_shard, jobs, backend=backend, workers=workers, on_result=progress)
+    parts += map_jobs(_maniskill_shard, todo, backend=backend, workers=workers, on_result=progress) if todo else []
     table: dict = {}
     for name in policies:
         for h in heights:
@@ -238,7 +267,7 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
         results["twin"][name] = {str(h): twin_reachability(fn, h, trials, seed, rm) for h in heights}
     if maniskill_trials > 0:
         results["maniskill"] = maniskill_table(tuple(policies), tuple(heights), maniskill_trials, seed, checkpoints,
-                                               workers, backend)
+                                               workers, backend, out_dir / "reach_maniskill_shards.jsonl")
     print(f"\nReachability (%) after {HIGH_LEVEL_STEPS} high-level steps, Cup; heights {heights} m")
     print(f"{'':<28}" + "".join(f"{h:>9.2f}" for h in heights))
     for where, rows in results.items():

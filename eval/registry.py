@@ -156,7 +156,8 @@ class ReachEval:
     """Reachability of the target grasp after high-level step 150 per height (the paper's ablation table)."""
 
     out: Path = Path("out/eval")
-    """Output folder; writes reach.json."""
+    """Output folder; writes reach.json and reach_maniskill_shards.jsonl (finished ManiSkill shards; a rerun
+    with the same folder resumes from it)."""
     trials: int = 500
     """Trials per height and policy on the batched kinematic twin."""
     maniskill_trials: int = 24

@@ -81,3 +81,30 @@ def test_unknown_planner_is_a_clear_error(tmp_path):
 
     with pytest.raises(ValueError, match="planner_nosuch"):
         run(tmp_path, trials=2, heights=(0.0,), policies=("nosuch",), maniskill_trials=0)
+
+
+def test_maniskill_shards_resume_from_their_log(monkeypatch, tmp_path):
+    """Finished shards are appended to the log as they end; a rerun runs only the shards missing from
+    it (a line cut off by a crash is ignored) and gives the same table."""
+    from quadwbg_ms.eval import reach_eval
+
+    calls = []
+
+    def fake(policy, height, trials, seed, rm):
+        calls.append((height, seed))
+        values = [0.02 * (s % 5) + height for s in range(seed, seed + trials)]
+        return reach_eval._summary(values, list(range(seed, seed + trials)), 0.0)
+
+    monkeypatch.setattr(reach_eval, "maniskill_reachability", fake)
+    monkeypatch.setattr(reach_eval, "MANISKILL_SHARD_TRIALS", 2)
+    log = tmp_path / "shards.jsonl"
+    args = (("stand_still",), (0.0, 0.3), 5, 10, tmp_path)
+    full = reach_eval.maniskill_table(*args, backend="serial", shards_path=log)
+    assert len(calls) == 6 and len(log.read_text().splitlines()) == 6
+    calls.clear()
+    assert reach_eval.maniskill_table(*args, backend="serial", shards_path=log) == full
+    assert calls == []
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join(lines[:4]) + "\n" + lines[4][:20] + "\n")  # two shards lost, one line cut
+    assert reach_eval.maniskill_table(*args, backend="serial", shards_path=log) == full
+    assert sorted(calls) == [(0.3, 12), (0.3, 14)]
