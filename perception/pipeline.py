@@ -22,6 +22,7 @@ import numpy as np
 from .annotation import Annotation, AnnotationSegmenter
 from .camera import backproject_depth
 from .errors import EmptyCloudError, EmptyMaskError, NotInitialisedError, TargetOutOfViewError
+from .face_planes import FacePlaneConfig
 from .frame import Frame
 from .grasp_detector import AntipodalGraspDetector, GraspDetectorConfig
 from .grasp_group import GraspGroup
@@ -74,6 +75,12 @@ class PerceptionConfig:
     target_depth_fit: str = "plane"
     """How :func:`~quadwbg_ms.perception.pointcloud.complete_depth_in_mask` smooths and fills
     the target's depth: ``median`` or ``plane`` (the neighbourhood's least-squares plane)."""
+    fill_from_faces: bool = False
+    """Stereo depth with gravity known (``use_gravity``): then fill the holes next to the target's
+    horizontal planar faces (a box's top face, whose far band stereo loses) from planes fitted
+    over each whole face (:func:`~quadwbg_ms.perception.face_planes.fill_from_face_planes`)."""
+    face_planes: FacePlaneConfig = field(default_factory=FacePlaneConfig)
+    """Face detection and fill for ``fill_from_faces``."""
     scene_margin_m: float = 0.15
     """Scene points are gathered in the image region this far around the target."""
     see_through_fallback: bool = True
@@ -326,9 +333,12 @@ class Perception:
         self.last_see_through = False
         t0 = time.perf_counter()
         target_depth = depth
+        up = frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, 1.0])
         if c.complete_target_depth and frame.depth_m is None:
             target_depth = drop_detached_depth(depth, frame.K_ir, mask) if c.detach_before_completion else depth
-            target_depth = complete_depth_in_mask(target_depth, mask, fit=c.target_depth_fit)
+            faces = c.face_planes if c.fill_from_faces and c.use_gravity else None
+            target_depth = complete_depth_in_mask(target_depth, mask, fit=c.target_depth_fit, faces=faces,
+                                                  K=frame.K_ir, up=up)
         if not c.detect_grasps:  # the target cloud still comes out, however sparse (its centroid steers the arm)
             try:
                 obj = masked_cloud(target_depth, frame.K_ir, mask, 3, c.mask_erode_px)

@@ -11,6 +11,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from .camera import backproject_depth
 from .errors import EmptyCloudError
+from .face_planes import FacePlaneConfig, fill_from_face_planes
 
 __all__ = ["masked_cloud", "complete_depth_in_mask", "drop_detached", "attached_to_main_body", "drop_detached_depth",
            "voxel_downsample", "estimate_normals",
@@ -119,7 +120,8 @@ def _window_plane(values: np.ndarray, window: int, at: np.ndarray, clamp_m: floa
 
 def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 5, outlier_m: float = 0.012,
                            fill_passes: int = 4, min_support: int = 6, smooth: bool = True,
-                           fit: str = "median") -> np.ndarray:
+                           fit: str = "median", faces: FacePlaneConfig | None = None,
+                           K: np.ndarray | None = None, up: np.ndarray | None = None) -> np.ndarray:
     """Clean and complete stereo depth inside a target mask (the mask's own pixels only).
 
     Stereo leaves holes on the target (occlusion bands, weak texture, the flying-pixel and
@@ -136,11 +138,16 @@ def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 
     ``fit="plane"`` the smoothed and the filled values are the neighbourhood's least-squares
     plane at the pixel instead of its median (see :func:`_window_plane`): at the rim of a
     curved target the neighbourhood lies on the target's inner side, and its median pulls the
-    rim towards the camera (a flat lip whose normals face the camera).
+    rim towards the camera (a flat lip whose normals face the camera). With ``faces``, the
+    holes next to a planar face of the target (a box's top) then get that face's plane, fitted
+    over the whole face (:func:`~quadwbg_ms.perception.face_planes.fill_from_face_planes`).
 
     Args:
         depth_m: Depth, 0 = invalid. Shape: (H, W).
         mask: Target mask in the depth view. Shape: (H, W).
+        faces: Fill from the target's planar faces (None: the local fill only).
+        K: Intrinsics, with ``up``: only (near-)horizontal faces fill. Shape: (3, 3).
+        up: Against gravity, camera frame. Shape: (3,).
 
     Returns:
         Depth, 0 = invalid, float32. Shape: (H, W).
@@ -166,6 +173,7 @@ def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 
         values = np.where(keep, np.where(np.isfinite(plane), plane, median), np.nan)
     else:
         values = np.where(keep, median if smooth else values, np.nan)
+    kept_values = values
     for _ in range(fill_passes):
         todo = crop_m & np.isnan(values)
         if not todo.any():
@@ -178,6 +186,13 @@ def complete_depth_in_mask(depth_m: np.ndarray, mask: np.ndarray, window: int = 
             plane = _window_plane(values, window, fill)
             median = np.where(np.isfinite(plane), plane, median)
         values = np.where(fill, median, values)
+    if faces is not None:
+        K_crop = None
+        if K is not None:
+            K_crop = np.array(K, dtype=np.float64)
+            K_crop[0, 2] -= u0
+            K_crop[1, 2] -= v0
+        values = fill_from_face_planes(kept_values, values, crop_m, faces, K_crop, up)
     out[v0:v1, u0:u1] = np.where(crop_m, np.nan_to_num(values, nan=0.0), d)
     return out
 
