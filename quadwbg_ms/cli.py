@@ -49,7 +49,7 @@ class Bench:
     out: Path = Path("out/bench")
     """Output folder."""
     only: str | None = None
-    """Run one suite: env, perception, reach."""
+    """Run one suite: env, perception, reach, loco."""
 
 
 def bench(cfg: Bench) -> None:
