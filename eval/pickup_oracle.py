@@ -27,8 +27,9 @@ mode, ``pd_joint_pos``):
    run anyway (``plan_without_switch``: the base is fixed here, so IK + collision decide;
    ``switched_by`` in the trial log says which), and ``unreachable`` if it finds nothing;
 5. **grasping**: plan (IK + body/support collision) over the ranked grasps, then the same grasps
-   backed off 1.5 / 3 cm along the approach; pre-grasp -> grasp -> close -> lift, the lift following
-   the joint path of the lift line the planner checked;
+   backed off 1.5 / 3 cm along the approach, then the top-down ones leaning +-0.6 rad about their
+   closing axis (``tilt_rad``: straight down on the table is out of reach); pre-grasp -> grasp ->
+   close -> lift, the lift following the joint path of the lift line the planner checked;
 6. **second base**: when nothing was executed (no grasp detected, or none the planner could solve),
    the robot is placed once more, at the checked candidate >= 0.1 m away from which the planner
    can execute the most of the grasps detected so far, and steps 3-5 run again (perception starts
@@ -73,6 +74,7 @@ from quadwbg_ms.eval.pickup_oracle_log import REASONS, summarise, validate_picku
 from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
     box_centre_xy,
     rank_candidates,
+    tilted_copies,
     with_deeper_copies,
     with_palm_clearance,
 )
@@ -276,12 +278,19 @@ class OracleTrialRunner(BasePlacement):
         # the same grasps backed off along the approach, tried after all of them (a grasp whose fingers
         # touch the support or the floor in the collision model may be feasible a little shallower)
         backed = [offset_along_approach(candidates, -d) for d in self.cfg.back_off_m]
+        # last: the top-down ones (and their first back-off) leaning about the closing axis
+        first = candidates[: self.cfg.max_candidates]
+        tilted = tilted_copies(torch.cat([first] + [offset_along_approach(first, -d) for d in self.cfg.back_off_m[:1]]),
+                               self.cfg.tilt_rad)
         if centre is not None:
             candidates = with_deeper_copies(candidates, centre, self.cfg.push_in_m)
         if self.cfg.palm_margin_m >= 0:
             candidates = with_palm_clearance(candidates, self._cloud_world, self.cfg.palm_margin_m,
                                              self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m)
-        candidates = torch.cat([candidates] + backed)
+        if self.cfg.palm_margin_m >= 0 and len(tilted):
+            tilted = with_palm_clearance(tilted, self._cloud_world, self.cfg.palm_margin_m,
+                                         self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m)
+        candidates = torch.cat([candidates] + backed + [tilted])
         plan = self.planner.plan(self.q_cmd, candidates[None], base, supports)
         record.update(plan_failure=GraspFailure(int(plan.failure[0])).label,
                       candidate_failures=[GraspFailure(int(f)).label for f in plan.candidate_failure[0]])

@@ -71,13 +71,25 @@ def _standable(height_m: torch.Tensor, pitch_rad: torch.Tensor, margin_rad: floa
         (height_m >= lo) & (height_m <= hi)
 
 
-def oracle_variants(name: str, pose: torch.Tensor, axis_xy: torch.Tensor | None = None) -> torch.Tensor:
+def oracle_variants(name: str, pose: torch.Tensor, axis_xy: torch.Tensor | None = None,
+                    tilt_rad: float = 0.6) -> torch.Tensor:
     """The oracle TCP pose turned about world z (top-down: 4 hand yaws over 135 deg; side: the approach
     turned +-0.4 rad; rim: the grasp moved +-0.6 rad along the rim, turned about the vertical through
-    ``axis_xy``, the object's centre), the spread of grasps the detector returns around it.
+    ``axis_xy``, the object's centre), the spread of grasps the detector returns around it; ``top_tilted``
+    (a top-down pose leaning ``tilt_rad`` about its closing axis): the 4 yaws of the upright pose, each
+    leaning +-``tilt_rad`` (the run's tilted copies of the detected grasps, ``tilted_copies``).
     Shape: (4, 4) -> (V, 4, 4)."""
-    from quadwbg_ms.reach.so3 import rot_z
+    from quadwbg_ms.reach.so3 import rot_y, rot_z
 
+    if name == "top_tilted":
+        upright = pose.clone()  # straight down, the same (horizontal) closing axis
+        x, y = torch.tensor([0.0, 0.0, -1.0], dtype=DT), pose[:3, 1]
+        upright[:3, :3] = torch.stack([x, y, torch.linalg.cross(x, y)], 1)
+        lean = rot_y(torch.tensor([tilt_rad, -tilt_rad], dtype=DT))
+        yaws = oracle_variants("top", upright)
+        out = yaws[:, None].expand(-1, 2, 4, 4).clone()
+        out[..., :3, :3] = yaws[:, None, :3, :3] @ lean
+        return out.reshape(-1, 4, 4)
     if name.startswith("top"):
         angles = (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4)
     elif name == "rim":
@@ -94,14 +106,19 @@ def oracle_variants(name: str, pose: torch.Tensor, axis_xy: torch.Tensor | None 
 
 
 def _oracle_targets(centre: torch.Tensor, robot_xyz: torch.Tensor, half_height_m: float,
-                    rim_radius_m: float | None = None):
+                    rim_radius_m: float | None = None, tilt_rad: float = 0.0):
     """Oracle TCP poses GORM places the base for, tried in turn until one has a feasible base:
     top-down at the object's centre; a horizontal side grasp at the centre, approaching from the
     robot's reset position (tall objects on a support: top-down at the centre puts the fingers in
     the support); top-down 3 cm below the object's top; with ``rim_radius_m`` (bowls) last a top-down
     grasp on the rim nearest the robot's reset position, closing radially, 1.5 cm below the rim (top-down
     at a bowl's centre puts the fingers in its foot and the support). Last, so that the bases of the
-    earlier targets (GORM samples from the trial's generator) are those without it. Yields (name, (4, 4) pose)."""
+    earlier targets (GORM samples from the trial's generator) are those without it. Without ``rim_radius_m``
+    and with ``tilt_rad`` > 0, last ``top_tilted``: top-down at the centre, the closing axis across the
+    robot's direction, leaning ``tilt_rad`` about it (the approach away from the robot), the TCP raised
+    where needed so the leaning fingertips stay 1 cm above the object's bottom (a straight-down grasp on the
+    0.75 m table is out of reach from a standing body: its GORM bases are few and none plannable).
+    Yields (name, (4, 4) pose)."""
     from quadwbg_ms.reach.so3 import make_pose, rot_z
 
     down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
@@ -119,6 +136,19 @@ def _oracle_targets(centre: torch.Tensor, robot_xyz: torch.Tensor, half_height_m
         # the closing axis (the TCP's y) along the radius: top-down turned so that y = -d
         radial = rot_z(torch.atan2(-d[1], -d[0]).reshape(1) - math.pi / 2)[0] @ down
         yield "rim", make_pose(radial, rim.to(DT))
+    elif tilt_rad > 0:
+        from quadwbg_ms.reach.so3 import rot_y
+        from quadwbg_ms.robot import spec
+
+        g = spec.GRIPPER
+        across = rot_z(torch.atan2(d[1], d[0]).reshape(1))[0] @ down  # closing axis (y) across the direction
+        lean = across @ rot_y(torch.tensor(-tilt_rad, dtype=DT))
+        if float((lean[:2, 0] * d).sum()) < 0:  # the approach's horizontal part away from the robot
+            lean = across @ rot_y(torch.tensor(tilt_rad, dtype=DT))
+        dip = g.fingertip_beyond_tcp_m * math.cos(tilt_rad) + g.finger_size_m[2] / 2 * math.sin(tilt_rad)
+        pos = centre.clone()
+        pos[2] = max(float(centre[2]), float(centre[2]) - half_height_m + dip + 0.01)
+        yield "top_tilted", make_pose(lean, pos.to(DT))
 
 
 def _rim_radius_m(u) -> float | None:
@@ -166,8 +196,9 @@ class BasePlacement:
         base_now = _pose_from_raw(u.base_pose.raw_pose.cpu())
         supports = _support_boxes(u, height_m) if supports is None else supports
         best = None
+        tilt = self.cfg.base_tilt_rad
         for name, target in _oracle_targets(centre[0], base_now[0, :3, 3], float(u.object_half_height_m[0]),
-                                            _rim_radius_m(u)):
+                                            _rim_radius_m(u), tilt):
             gorm = GORM.build(target[None], self.rm, supports, generator=generator)
             if int(gorm.num_valid[0]) == 0:
                 continue
@@ -182,7 +213,7 @@ class BasePlacement:
             m = self.cfg.base_check_candidates
             if m > 0:
                 idx = idx[:m]
-                variants = oracle_variants(name, target, centre[0, :2])
+                variants = oracle_variants(name, target, centre[0, :2], tilt)
                 score = self._plannable(world[idx], variants, supports)
                 n_var = len(variants)
             else:

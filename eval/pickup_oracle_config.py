@@ -43,6 +43,15 @@ class PickupOracleConfig:
     candidate off (a bowl's inside bottom under the inner finger of a rim grasp); 0: the palm only."""
     back_off_m: tuple[float, ...] = (0.015, 0.03)
     """Back-offs along the approach of the extra, shallower copies of the candidates (m)."""
+    tilt_rad: tuple[float, ...] = (0.6, -0.6)
+    """Turns about the closing axis (rad) of the extra copies of the top-down candidates (and of their first
+    back-off), tried after all the others (:func:`tilted_copies`): a straight-down grasp on the 0.75 m table
+    is out of the arm's reach from a standing body; the detector gives thin boxes only straight-down ones.
+    Empty: off."""
+    base_tilt_rad: float = 0.0
+    """Lean of the ``top_tilted`` oracle target of the base choice, tried after the others when none of
+    them plans at least half of its variants (0: no such target). Off: on tuning seeds 300-309 (Square Box,
+    table) 7/10 with it against 8/10 without, and each trial took 2-3 times longer (four GORM targets)."""
     plan_without_switch: bool = True
     """When no grasp reached the RM threshold during tracking, plan over the grasps anyway (the base
     is fixed in this evaluation, so the planner's IK + collision check decides); False: ``unreachable``."""

@@ -95,3 +95,21 @@ def with_palm_clearance(candidates: torch.Tensor, cloud_world: torch.Tensor | No
     ok = torch.isfinite(need)
     moved = offset_along_approach(candidates, -torch.where(ok, need, torch.zeros_like(need)))
     return torch.cat([moved[ok], candidates[~ok]])
+
+
+def tilted_copies(candidates: torch.Tensor, tilts_rad: tuple[float, ...]) -> torch.Tensor:
+    """Copies of the top-down candidates (approach within 45 deg of straight down) turned about their own
+    closing axis (y) through the TCP by each of ``tilts_rad``: both fingers stay at the same height and the
+    pads on the same faces, the approach leans over. A straight-down grasp on the 0.75 m table is out of the
+    Z1's reach from a standing body (its pre-grasp 10 cm above and the lift); leaning 0.5-0.7 rad it is not.
+    Shape: (K, 4, 4) -> (K', 4, 4), candidate-major (all tilts of the first, then of the second...)."""
+    from quadwbg_ms.reach.so3 import rot_y
+
+    top_down = candidates[:, 2, 0] < -math.sqrt(0.5)
+    if not tilts_rad or not bool(top_down.any()):
+        return candidates[:0]
+    rot = rot_y(torch.tensor(tilts_rad, dtype=candidates.dtype))  # (T, 3, 3)
+    src = candidates[top_down]
+    out = src[:, None].expand(-1, len(tilts_rad), 4, 4).clone()
+    out[..., :3, :3] = src[:, None, :3, :3] @ rot
+    return out.reshape(-1, 4, 4)

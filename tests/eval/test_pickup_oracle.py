@@ -158,3 +158,78 @@ def test_finger_clearance_backs_a_rim_grasp_off_the_bowls_bottom():
     need = palm_clearance_backoff(grasp[None], torch.cat([bottom, wall]), 0.01, 0.03, finger_margin_m=0.01)
     assert float(need[0]) == pytest.approx(0.005)
     assert float(palm_clearance_backoff(grasp[None], wall, 0.01, 0.03, finger_margin_m=0.01)[0]) == 0.0
+
+
+def test_tilted_copies_lean_top_down_grasps_about_their_closing_axis():
+    """Only top-down candidates get copies; the TCP and the closing axis stay, the approach leans by the tilt."""
+    import math
+
+    from quadwbg_ms.eval.pickup_oracle_rank import tilted_copies
+
+    down = torch.eye(4, dtype=DT)
+    down[:3, :3] = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    down[:3, 3] = torch.tensor([1.0, 2.0, 0.78], dtype=DT)
+    side = torch.eye(4, dtype=DT)  # approach along world x
+    out = tilted_copies(torch.stack([side, down]), (0.6, -0.6))
+    assert out.shape == (2, 4, 4)
+    assert torch.allclose(out[:, :3, 3], down[:3, 3].expand(2, 3))
+    assert torch.allclose(out[:, :3, 1], down[:3, 1].expand(2, 3))  # closing axis kept: fingers level
+    assert torch.allclose(out[:, 2, 0], torch.full((2,), -math.cos(0.6), dtype=DT))
+    assert float(out[0, 0, 0]) == pytest.approx(-float(out[1, 0, 0]))  # both ways
+    assert torch.allclose(torch.linalg.det(out[:, :3, :3]), torch.ones(2, dtype=DT))
+    assert tilted_copies(side[None], (0.6,)).shape == (0, 4, 4)
+    assert tilted_copies(down[None], ()).shape == (0, 4, 4)
+
+
+def test_top_tilted_target_leans_away_from_the_robot_and_clears_the_support():
+    import math
+
+    from quadwbg_ms.robot import spec
+
+    centre = torch.tensor([2.0, 1.0, 0.764], dtype=DT)  # a 2.8 cm box on the table
+    robot = torch.tensor([0.0, 1.0, 0.5])
+    assert "top_tilted" not in dict(_oracle_targets(centre, robot, 0.014))
+    assert "top_tilted" not in dict(_oracle_targets(centre, robot, 0.014, rim_radius_m=0.07, tilt_rad=0.6))
+    t = dict(_oracle_targets(centre, robot, 0.014, tilt_rad=0.6))["top_tilted"]
+    assert torch.allclose(t[:3, 0], torch.tensor([math.sin(0.6), 0.0, -math.cos(0.6)], dtype=DT))  # away: +x
+    assert float(t[2, 1]) == pytest.approx(0.0)  # closing axis level
+    g = spec.GRIPPER
+    tip_z = float(t[2, 3]) - g.fingertip_beyond_tcp_m * math.cos(0.6) - g.finger_size_m[2] / 2 * math.sin(0.6)
+    assert tip_z == pytest.approx(0.75 + 0.01)
+    variants = oracle_variants("top_tilted", t, centre[:2], 0.6)
+    assert variants.shape == (8, 4, 4)
+    assert torch.allclose(variants[:, 2, 0], torch.full((8,), -math.cos(0.6), dtype=DT))
+    assert torch.allclose(variants[:, 2, 1], torch.zeros(8, dtype=DT))
+    assert torch.allclose(variants[:, :3, 3], t[:3, 3].expand(8, 3))
+    assert any(torch.allclose(v, t) for v in variants)  # the target is one of them
+
+
+def test_grasp_tries_the_tilted_copies_after_all_other_candidates():
+    """The planner gets the ranked candidates, their back-offs, then the leaning copies of the top-down ones
+    (and of their first back-off); with ``tilt_rad=()`` the list is as before."""
+    from quadwbg_ms.control.manipulation import GraspFailure
+
+    seen = []
+
+    def plan(q, grasps, base, supports):
+        seen.append(grasps[0])
+        k = grasps.shape[1]
+        return SimpleNamespace(failure=torch.tensor([int(GraspFailure.IK_FAILURE)]),
+                               candidate_failure=torch.full((1, k), int(GraspFailure.IK_FAILURE)))
+
+    down = torch.eye(4, dtype=DT)
+    down[:3, :3] = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    down[:3, 3] = torch.tensor([1.0, 2.0, 0.78], dtype=DT)
+    cands = torch.stack([down, torch.eye(4, dtype=DT)])  # a top-down and a side grasp
+    for tilt, extra in (((0.6, -0.6), 4), ((), 0)):
+        runner = object.__new__(OracleTrialRunner)
+        runner.cfg, runner._cloud_world = PickupOracleConfig(tilt_rad=tilt), None
+        runner.planner, runner.q_cmd = SimpleNamespace(plan=plan), torch.zeros(1, 6, dtype=DT)
+        rec = runner._grasp(None, {}, cands, torch.eye(4, dtype=DT)[None], None, None, 0.0)
+        assert rec["outcome"] == "ik_failure"
+        got = seen[-1]
+        assert got.shape[0] == 2 * (1 + len(runner.cfg.back_off_m)) + extra
+        assert torch.allclose(got[:2], cands)
+        if extra:
+            assert torch.allclose(got[-extra:, 2, 0], torch.full((extra,), -0.8253356149, dtype=DT))
+            assert float(got[-2, 2, 3]) == pytest.approx(0.78 + runner.cfg.back_off_m[0])
