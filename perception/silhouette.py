@@ -181,9 +181,11 @@ def inside_silhouette_solid(points: np.ndarray, profile: dict, config: Silhouett
                             ) -> np.ndarray:
     """Which points lie inside the (grown) solid of revolution of :func:`silhouette_height`.
 
-    Shape: (N, 3) -> (N,) bool.
+    Shape: (N, 3) -> (N,) bool; all False for a profile without heights (no solid).
     """
     c = config or SilhouetteConfig()
+    if len(profile["heights"]) == 0:
+        return np.zeros(len(points), dtype=bool)
     a, b = c.inside_margin
     up, v, lateral = profile["up"], profile["v"], profile["lateral"]
     base = profile["h_support"] * up + profile["axis_s"] * v + profile["axis_l"] * lateral

@@ -6,6 +6,7 @@ import pytest
 
 from quadwbg_ms.perception import AntipodalGraspDetector, d415_intrinsics
 from quadwbg_ms.perception.silhouette import (
+    inside_silhouette_solid,
     looks_see_through,
     silhouette_height,
     silhouette_solid,
@@ -55,6 +56,18 @@ def test_silhouette_profile_recovers_the_cylinder(elevation_deg):
     assert abs(lateral_centre) < 0.005, "the axis lies in the silhouette's middle"
     assert abs(solid[:, 0].max() - RADIUS) < 0.012, "and a radius behind the base's near edge"
     assert solid[:, 2].min() > -0.005 and solid[:, 2].max() < HEIGHT + 0.012
+
+
+def test_inside_test_on_a_profile_without_heights():
+    """A profile with no height bins (a sliver of a mask) has no solid: no point lies inside it (the
+    pick-up benchmark had stopped on numpy's interp of an empty profile)."""
+    K, mask, up, scene, eye, R_wc = _view(30.0)
+    prof = silhouette_height(mask, K, up, support_height(scene, up))
+    inside = inside_silhouette_solid(scene[:50], prof)
+    assert inside.shape == (50,)
+    empty = dict(prof, heights=np.zeros(0), radii=np.zeros(0))
+    assert not inside_silhouette_solid(scene[:50], empty).any()
+    assert inside_silhouette_solid(np.zeros((0, 3)), empty).shape == (0,)
 
 
 def test_see_through_test_and_grasp_on_the_solid():
