@@ -11,8 +11,9 @@ occluded-side prior, parallel to a seen opposite face, or a rim's parallel wall)
 the contact patch across the pads and the engagement along them; candidates whose re-centred
 gripper (fingers swept from the full opening) hits the target are dropped. Stage 2 (best
 candidates only; with gravity known, those whose fingers reach below the support are dropped
-first): reject those whose fingers, palm or approach corridor hit the scene or the target's
-mirrored unseen back (ignored if it blocks every grasp), or that would squeeze scene points. Then threshold
+first and the scene points in the support's depth-noise band are laid flat under it): reject
+those whose fingers, palm or approach corridor hit the scene or the target's mirrored unseen
+back (ignored if it blocks every grasp), or that would squeeze scene points. Then threshold
 (without the centring term), score, NMS. Every stage is one batched numpy operation over
 candidates x points; stage 1 computes the points' coordinates once per rotation and anchor
 (the centre depths only shift them along the approach) and scores the contacts
@@ -32,6 +33,7 @@ from .grasp_contacts import contact_quality
 from .grasp_group import GraspGroup
 from .gripper import GripperGeometry
 from .pointcloud import crop_ball, estimate_normals, min_area_rectangle_axes, voxel_downsample
+from .support_plane import SupportConfig, SupportLevel, estimate_support, flatten_support
 
 __all__ = ["GraspDetectorConfig", "AntipodalGraspDetector"]
 
@@ -117,6 +119,14 @@ class GraspDetectorConfig:
     support (see :meth:`AntipodalGraspDetector._above_support`): the support under and behind
     the target is often occluded, so the scene check alone lets a finger pass under it (a
     closing line nearly along gravity, pinching a bowl between its rim and the floor)."""
+    support: SupportConfig = field(default_factory=SupportConfig)
+    """How the support's height and its depth-noise band are estimated (gravity known)."""
+    flatten_support_band: bool = True
+    """With gravity known and a robust support estimate, the scene points in the support's
+    noise band are laid flat 1 mm under the fingers' lowest allowed height before the
+    collision check (:func:`~.support_plane.flatten_support`): the noisy stereo floor blocked
+    every grasp on flat boxes. The palm, the corridor and fingers swept from the full opening
+    still hit the flattened floor if they go below it."""
     min_contact_extent_m: float = 0.012
     """Contact patch length across the pads (along their height) for full quality; shorter
     patches scale a contact's quality down linearly. A pad that meets the target only at a
@@ -284,7 +294,11 @@ class AntipodalGraspDetector:
         score = uncentred * ((1.0 - c.centre_weight) + c.centre_weight * centring)
         keep = uncentred >= c.min_score
         if down is not None:
-            keep &= self._above_support(obj, scene, down, R, t, width)
+            up = -np.asarray(down, float) / np.linalg.norm(down)
+            level = estimate_support(obj @ up, scene @ up, c.support)
+            keep &= self._above_support(level, up, R, t, width)
+            if c.flatten_support_band:
+                scene = flatten_support(scene, up, level, c.support_clearance_m + 0.001)
         order = np.argsort(-score[keep])[: c.stage2_candidates]
         R, t, width, score = (x[keep][order] for x in (R, t, width, score))
         if len(t) == 0:
@@ -385,19 +399,15 @@ class AntipodalGraspDetector:
                                   y_min, y_max, down)
         return R, t + shift[:, None] * R[:, :, 1], width, quality
 
-    def _above_support(self, obj: np.ndarray, scene: np.ndarray, down: np.ndarray, R: np.ndarray,
-                       t: np.ndarray, width: np.ndarray) -> np.ndarray:
+    def _above_support(self, level: SupportLevel, up: np.ndarray, R: np.ndarray, t: np.ndarray,
+                       width: np.ndarray) -> np.ndarray:
         """Candidates whose fingers stay above the support. Shape: (C,)
 
-        The support height is the lower of the target's lowest visible point and the 5th
-        percentile of the nearby scene points (the floor or table around it: a ball's lowest
-        visible point lies well above its support).
+        The support (:func:`~.support_plane.estimate_support`) is the floor or table around the
+        target: a ball's lowest visible point lies well above it.
         """
         c, g = self.config, self.config.gripper
-        up = -np.asarray(down, float) / np.linalg.norm(down)
-        support = float(np.min(obj @ up))
-        if scene.shape[0] >= 20:
-            support = min(support, float(np.quantile(scene @ up, 0.05)))
+        support = level.height_m
         along = R.transpose(0, 2, 1) @ up  # up in each gripper frame, (C, 3)
         d = c.fingertip_depth_m
         half_span = width / 2 + g.finger_thickness_m  # at the grasp width: a lightly brushed floor is harmless

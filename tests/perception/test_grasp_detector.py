@@ -11,6 +11,7 @@ from quadwbg_ms.perception import (
     backproject_depth,
     transform_points,
 )
+from quadwbg_ms.perception.support_plane import estimate_support
 from quadwbg_ms.perception.synthetic_trajectory import CYLINDER_AXIS, TARGET_ID
 
 CYL_CENTRE = np.array([0.0, 0.0, 0.03])
@@ -118,7 +119,9 @@ def test_fingers_stay_above_the_support():
     vertical_closing = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], float)  # approach x, closing -z
     R = np.stack([top_down, vertical_closing])
     t = np.array([[0.0, 0.0, 0.045], [0.0, 0.0, 0.02]])
-    ok = det._above_support(obj, floor, down, R, t, np.array([0.06, 0.06]))
+    level = estimate_support(obj @ -down, floor @ -down)
+    assert level.robust and abs(level.height_m) < 1e-9
+    ok = det._above_support(level, -down, R, t, np.array([0.06, 0.06]))
     assert ok.tolist() == [True, False]  # fingertips 2.5 cm up / a finger 2 cm under the floor
 
 
