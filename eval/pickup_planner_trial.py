@@ -25,7 +25,7 @@ from quadwbg_ms.eval.pickup_reacquire import TargetAnchor
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["PlannerTrialRunner"]
+__all__ = ["PlannerTrialRunner", "mask_ray_point"]
 
 
 def _posture(base: torch.Tensor) -> torch.Tensor:
@@ -38,6 +38,31 @@ def _motion(before: torch.Tensor, after: torch.Tensor) -> tuple[float, float]:
     rel = torch.linalg.inv(before) @ after
     cos = ((rel[0, 0] + rel[1, 1] + rel[2, 2] - 1.0) / 2.0).clamp(-1.0, 1.0)
     return float(rel[:3, 3].norm()), float(torch.arccos(cos))
+
+
+def mask_ray_point(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, beyond_range_m: float) -> np.ndarray:
+    """A point for a tracked target without a cloud (a far target whose few pixels got no valid stereo
+    depth after erosion), camera frame: the mask centroid's ray at the median valid depth in the mask
+    grown by 3 px; with no valid depth there either the target lies beyond the stereo's range, and the
+    ray is taken at ``beyond_range_m`` (``StereoConfig.max_depth_m``, 3 m: a target 3.0 m from the body
+    is ~3.2 m from the camera, and the body had stood still in front of it).
+
+    Args:
+        mask: Tracked target mask. Shape: (H, W).
+        depth_m: Stereo depth, 0 or NaN where invalid. Shape: (H, W).
+        K: Camera intrinsics. Shape: (3, 3).
+        beyond_range_m: Depth along the optical axis used when nothing near the mask has depth.
+
+    Returns:
+        The point. Shape: (3,).
+    """
+    import cv2
+
+    grown = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    z = depth_m[grown & np.isfinite(depth_m) & (depth_m > 0)]
+    vs, us = np.nonzero(mask)
+    ray = np.linalg.solve(K, np.array([us.mean(), vs.mean(), 1.0]))  # unit depth along the optical axis
+    return ray * (float(np.median(z)) if len(z) else beyond_range_m)
 
 
 class PlannerTrialRunner(OracleTrialRunner):
@@ -164,25 +189,16 @@ class PlannerTrialRunner(OracleTrialRunner):
             self._target_world_pts = transform_points(world_from_cam, out.object_points)
 
     def _mask_centre_world(self) -> torch.Tensor | None:
-        """Where the tracked mask points when its target cloud is empty (a far target whose few pixels got
-        no valid stereo depth after erosion): the mask centroid's ray at the median valid depth in the
-        mask grown by 3 px (world); None without any. Without it the body stood still for the whole
-        episode in front of a far, tracked target (no cloud, no centroid, no planner target)."""
-        import cv2
-
+        """Where the tracked mask points when its target cloud is empty (:func:`mask_ray_point` in the
+        world frame; None without a fresh tracked mask). Without it the body stood still for the
+        whole episode in front of a far, tracked target (no cloud, no centroid, no planner target)."""
         out = self.perception.last_output
         if out is None or not self._fresh or len(out.object_points) or not out.mask.any():
             return None
-        grown = cv2.dilate(out.mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
-        z = out.depth_m[grown & np.isfinite(out.depth_m) & (out.depth_m > 0)]
-        if len(z) == 0:
-            return None
-        vs, us = np.nonzero(out.mask)
-        K = np.asarray(self._last_frame_K, dtype=np.float64)
-        ray = np.linalg.solve(K, np.array([us.mean(), vs.mean(), 1.0]))
+        p = mask_ray_point(out.mask, out.depth_m, np.asarray(self._last_frame_K, dtype=np.float64),
+                           float(self.perception.config.stereo.max_depth_m))
         world_from_cam = self._frame_base[0] @ torch.as_tensor(self._frame_T, dtype=DT)
-        p = torch.as_tensor(ray * float(np.median(z)), dtype=DT)
-        return world_from_cam[:3, :3] @ p + world_from_cam[:3, 3]
+        return world_from_cam[:3, :3] @ torch.as_tensor(p, dtype=DT) + world_from_cam[:3, 3]
 
     def _look_at(self, u, target_world: torch.Tensor | None) -> None:
         """One look-at step on a world point, with the body's own motion fed forward: the point's

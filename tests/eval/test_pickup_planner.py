@@ -5,12 +5,27 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from quadwbg_ms.eval.pickup_planner import REASONS, PickupPlannerConfig, run, top_down_target
-from quadwbg_ms.eval.pickup_planner_trial import _motion, _posture
+from quadwbg_ms.eval.pickup_planner_trial import _motion, _posture, mask_ray_point
 from quadwbg_ms.reach.so3 import make_pose, rot_z
+
+
+def test_far_target_without_depth_is_placed_beyond_the_stereo_range():
+    """A tracked mask with no valid depth anywhere near it (a target past the stereo's 3 m) still gives the
+    planner a point: on the mask centroid's ray at the range given; with depth near the mask, at its median."""
+    K = np.array([[300.0, 0.0, 212.0], [0.0, 300.0, 120.0], [0.0, 0.0, 1.0]])
+    mask = np.zeros((240, 424), bool)
+    mask[100:104, 260:264] = True  # centroid (261.5, 101.5)
+    depth = np.zeros((240, 424))
+    p = mask_ray_point(mask, depth, K, 3.0)
+    assert p == pytest.approx([(261.5 - 212.0) / 300.0 * 3.0, (101.5 - 120.0) / 300.0 * 3.0, 3.0])
+    depth[98:106, 258:266] = np.nan
+    depth[99:101, 259:262] = 2.0  # within the mask grown by 3 px
+    assert mask_ray_point(mask, depth, K, 3.0)[2] == pytest.approx(2.0)
 
 
 def test_top_down_target_is_a_rotation_pointing_down():
