@@ -13,7 +13,8 @@ gripper (fingers swept from the full opening) hits the target are dropped. Stage
 candidates only; with gravity known, those whose fingers reach below the support are dropped
 first and the scene points in the support's depth-noise band are laid flat under it): reject
 those whose fingers, palm or approach corridor hit the scene or the target's mirrored unseen
-back (ignored if it blocks every grasp), or that would squeeze scene points. Then threshold
+back (ignored if it blocks every grasp; skipped for top-down grasps on a level top face's
+edges with ``level_edge.skip_mirror``), or that would squeeze scene points. Then threshold
 (without the centring term), score, NMS. Every stage is one batched numpy operation over
 candidates x points; stage 1 computes the points' coordinates once per rotation and anchor
 (the centre depths only shift them along the approach) and scores the contacts
@@ -29,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import EmptyCloudError
-from .grasp_contacts import contact_quality
+from .grasp_contacts import LevelEdgeConfig, contact_quality
 from .grasp_group import GraspGroup
 from .gripper import GripperGeometry
 from .pointcloud import crop_ball, estimate_normals, min_area_rectangle_axes, voxel_downsample
@@ -163,6 +164,9 @@ class GraspDetectorConfig:
     """A rim is the top of the target: a thin sheet whose upper end lies further than this
     below the target's highest point (the side of a drill's battery under its handle) gets
     no thin-wall credit."""
+    level_edge: LevelEdgeConfig = field(default_factory=LevelEdgeConfig)
+    """Top-down contacts on the unseen side of a level top face: the wall under its edge taken
+    vertical (:class:`~.grasp_contacts.LevelEdgeConfig`)."""
     aligned_closings: bool = True
     """Besides the ``num_rotations`` closing directions, close along the anchor normal and
     along the axes of the target's minimum-area bounding rectangle seen along the camera
@@ -269,7 +273,7 @@ class AntipodalGraspDetector:
                                c.max_scene_points)
 
         R, anchors = self._candidates(obj, normals, vp, down)
-        R, t, width, quality = self._fit_width_and_quality(obj, normals, vp, R, anchors, down)
+        R, t, width, quality, on_edge = self._fit_width_and_quality(obj, normals, vp, R, anchors, down)
         if len(t) == 0:
             return GraspGroup()
         view = t - vp
@@ -300,14 +304,17 @@ class AntipodalGraspDetector:
             if c.flatten_support_band:
                 scene = flatten_support(scene, up, level, c.support_clearance_m + 0.001)
         order = np.argsort(-score[keep])[: c.stage2_candidates]
-        R, t, width, score = (x[keep][order] for x in (R, t, width, score))
+        R, t, width, score, on_edge = (x[keep][order] for x in (R, t, width, score, on_edge))
         if len(t) == 0:
             return GraspGroup()
         free = self._collision_free(obj, scene, R, t, width)
         if c.mirror_unseen_back and free.any():  # checked on the free candidates only (each stands alone)
-            idx = np.flatnonzero(free)
-            back = self._collision_free(_mirror_unseen_back(obj, vp), np.zeros((0, 3)), R[idx], t[idx], width[idx])
-            if back.any():  # dropped when it would block every grasp
+            # under a level top's edges the walls are taken vertical: the back lies under the top
+            skip = on_edge & c.level_edge.skip_mirror
+            idx = np.flatnonzero(free & ~skip)
+            back = self._collision_free(_mirror_unseen_back(obj, vp), np.zeros((0, 3)), R[idx], t[idx], width[idx]) \
+                if len(idx) else np.zeros(0, dtype=bool)
+            if back.any() or (free & skip).any():  # dropped when it would block every grasp
                 free[idx[~back]] = False
         n = int(free.sum())
         if n == 0:
@@ -363,7 +370,8 @@ class AntipodalGraspDetector:
         coordinates across the approach (a depth only shifts x). The width and the re-centred
         gripper's collision with the target's own points are found for every candidate; the
         contact quality (most of the work) only for those that fit the opening and do not hit
-        the target. Returns the survivors' ``R``, re-centred centres, width and quality.
+        the target. Returns the survivors' ``R``, re-centred centres, width, quality and whether a
+        contact is an unseen level top edge (:class:`~.grasp_contacts.LevelEdgeConfig`).
         """
         c, g = self.config, self.config.gripper
         depths = np.asarray(c.centre_depths_m)
@@ -395,9 +403,9 @@ class AntipodalGraspDetector:
         R = R[m]
         t = anchors[m] + depths[k][:, None] * R[:, :, 0]
         y_min, y_max = y_min[m, k], y_max[m, k]
-        quality = contact_quality(c, obj, normals, vp, R, t, (x[free], y[free], z[free]), slab[free],
-                                  y_min, y_max, down)
-        return R, t + shift[:, None] * R[:, :, 1], width, quality
+        quality, edges = contact_quality(c, obj, normals, vp, R, t, (x[free], y[free], z[free]), slab[free],
+                                         y_min, y_max, down, return_edges=True)
+        return R, t + shift[:, None] * R[:, :, 1], width, quality, edges.any(axis=1)
 
     def _above_support(self, level: SupportLevel, up: np.ndarray, R: np.ndarray, t: np.ndarray,
                        width: np.ndarray) -> np.ndarray:

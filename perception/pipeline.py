@@ -89,6 +89,10 @@ class PerceptionConfig:
     support plane instead (:mod:`~quadwbg_ms.perception.silhouette`)."""
     silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
     """See-through test and silhouette solid."""
+    level_edges_on_silhouette: bool = False
+    """Let the detector's level-top-edge rule (``GraspDetectorConfig.level_edge``) act on the
+    silhouette solid. Off: its top disk and its missing back half are a model, not seen faces
+    (a glass sphere's solid took a top-down grasp 21 mm off its centre towards the back)."""
     detect_grasps: bool = True
     """Run the grasp detector (False: masks, depth and the target cloud only)."""
     object_id: int = 0
@@ -362,7 +366,12 @@ class Perception:
             if len(obj) < c.min_cloud_points:
                 raise EmptyCloudError(f"only {len(obj)} target points (need {c.min_cloud_points}); "
                                       "the target may be transparent, specular or too close")
-            grasps = self.detector.detect(obj, scene, np.zeros(3), c.object_id, down=down)
+            detector = self.detector
+            if self.last_see_through and not c.level_edges_on_silhouette \
+                    and isinstance(detector, AntipodalGraspDetector):
+                edge = replace(detector.config.level_edge, prior=0.0, skip_mirror=False)
+                detector = AntipodalGraspDetector(replace(detector.config, level_edge=edge))
+            grasps = detector.detect(obj, scene, np.zeros(3), c.object_id, down=down)
             if len(grasps) == 0:
                 logger.info("no collision-free grasp on the target in this frame")
         timings["grasps"] = 1e3 * (time.perf_counter() - t0)

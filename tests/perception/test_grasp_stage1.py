@@ -36,7 +36,7 @@ def test_stage1_candidates_are_centred_between_their_contacts():
     det = AntipodalGraspDetector()
     c, g = det.config, det.config.gripper
     obj = _box_cloud()
-    _, R0, _, (R, t, width, quality) = _stage1(det, obj)
+    _, R0, _, (R, t, width, quality, _) = _stage1(det, obj)
     assert 0 < len(t) < len(R0) * len(c.centre_depths_m)
     assert np.all((quality >= 0) & (quality <= 1))
     x, y, z = _gripper_coords(obj, R, t)
@@ -67,7 +67,7 @@ def test_contact_quality_is_row_wise():
     det = AntipodalGraspDetector()
     c, g = det.config, det.config.gripper
     obj = _box_cloud(seed=1)
-    normals, _, _, (R, t, _, _) = _stage1(det, obj)
+    normals, _, _, (R, t, _, _, _) = _stage1(det, obj)
     x, y, z = _gripper_coords(obj, R, t)
     slab = (np.abs(z) < g.finger_height_m / 2) & (x > c.fingertip_depth_m - g.finger_length_m) \
         & (x < c.fingertip_depth_m) & (np.abs(y) < g.max_width_m / 2 + g.finger_thickness_m)
