@@ -74,6 +74,7 @@ from quadwbg_ms.eval.pickup_oracle_log import REASONS, summarise, validate_picku
 from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
     box_centre_xy,
     rank_candidates,
+    ring_centre_xy,
     tilted_copies,
     with_deeper_copies,
     with_palm_clearance,
@@ -88,6 +89,9 @@ class OracleTrialRunner(BasePlacement):
 
     _cloud_world: torch.Tensor | None = None
     """The target's seen points (world) of the last processed frame, for the palm's clearance."""
+    _ring_xy: torch.Tensor | None = None
+    """Centre (world xy) of the rim fitted to the target's top points of the last processed frame
+    (:func:`ring_centre_xy`; None: not a ring, or not fitted), for the lever of far grasps."""
     _support_top_m: float | None = None
     """Height of the top the target rests on (m), set per attempt; None: the centre estimate uses the seen
     points only (see :meth:`_grasps_world`)."""
@@ -161,7 +165,7 @@ class OracleTrialRunner(BasePlacement):
         actor_id = int(u.object._objs[0].per_scene_id)
         arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
         supports = with_floor(_support_boxes(u, height_m), 1)
-        self._support_top_m, self._cloud_world = float(height_m), None
+        self._support_top_m, self._cloud_world, self._ring_xy = float(height_m), None, None
         switch = self._switch_cls(1, self.rm, self.switch_config)
         obs = u.get_obs()
         base = _pose_from_raw(u.base_pose.raw_pose.cpu())
@@ -236,6 +240,7 @@ class OracleTrialRunner(BasePlacement):
         world_from_cam = base[0] @ torch.as_tensor(frame_T, dtype=DT)
         cloud = torch.as_tensor(out.object_points, dtype=DT) @ world_from_cam[:3, :3].T + world_from_cam[:3, 3]
         self._cloud_world = cloud
+        self._ring_xy = ring_centre_xy(cloud) if self.cfg.far_max_lever_m < float("inf") else None
         target_world = cloud.mean(0)
         centre = target_world.clone()
         if self.cfg.centre_xy == "box" and len(cloud) >= 3:
@@ -252,10 +257,12 @@ class OracleTrialRunner(BasePlacement):
         return base[0] @ torch.as_tensor(poses, dtype=DT), target_world, centre
 
     def _rank(self, grasps_world: torch.Tensor, base: torch.Tensor, centre: torch.Tensor | None):
-        """:func:`rank_candidates` with this runner's RM, threshold and ``near_centre_m``."""
+        """:func:`rank_candidates` with this runner's RM, threshold, ``near_centre_m`` and, where the target's
+        top is a ring (``_ring_xy``), ``far_max_lever_m`` about the ring's centre."""
         reach = self.rm.reachability(torch.linalg.inv(base) @ grasps_world).to(DT)
+        lever_m = self.cfg.far_max_lever_m if self._ring_xy is not None else float("inf")  # rims only
         return rank_candidates(grasps_world, reach, centre, self.switch_config.reachability_threshold,
-                               self.cfg.near_centre_m)
+                               self.cfg.near_centre_m, lever_m, self._ring_xy)
 
     def _look_at(self, u, target_world: torch.Tensor | None) -> None:
         """One look-at step of the arm command on a world point (none: the command stays)."""

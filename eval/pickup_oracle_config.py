@@ -27,6 +27,16 @@ class PickupOracleConfig:
     crowd its body) or ``mean`` (their mean)."""
     near_centre_m: float = 0.06
     """Grasps with the TCP this close to the target's centre estimate are preferred (see ``_rank``)."""
+    far_max_lever_m: float = float("inf")
+    """Where the target's top points form a ring (a bowl's or a cup's rim,
+    :func:`~quadwbg_ms.eval.pickup_oracle_rank.ring_centre_xy`), the grasps farther than ``near_centre_m``
+    from the centre estimate whose closing line passes within this of the ring's centre seen from above (the
+    weight's lever about it, :func:`~quadwbg_ms.eval.pickup_oracle_rank.closing_lever_m`) are tried first: a
+    bowl's rim held with the fingers closing across the radius turned out of the pads while lifting. The box
+    centre estimate is 0.1-3.7 cm off for bowls seen from one side (the ring 0.1-1.1 cm, tuning seeds
+    300-309), and about it the rule had swapped a good drill-handle grasp for a worse one. ``inf`` (the
+    default): off; 0.03 changed the choice in 2 of 20 bowl tuning trials and gained no success (the bowl
+    then hung from its rim short of the 0.35 m lift), and was not run end to end in its final form."""
     push_in_m: tuple[float, ...] = (0.03,)
     """Extra depths along the approach (m) of deeper copies of top-down candidates (approach within 45 deg of
     straight down) whose TCP stays at or above the centre estimate when pushed in, each tried just before
@@ -68,6 +78,6 @@ class PickupOracleConfig:
     max_placements: int = 2
     """Bases tried per trial: when the planner finds no feasible detected grasp (before any contact),
     the robot is placed at the next base choice (>= 0.1 m away) and perception starts again."""
-    success_rule: str = "tcp_distance"
+    success_rule: str = "grasped"
     """The task's success rule giving ``outcome`` (``tcp_distance`` or ``grasped``, see
     ``quadwbg_ms.tasks.pickup.SUCCESS_RULES``); both are recorded (``outcome_<rule>``)."""

@@ -54,7 +54,8 @@ def summarise(out: Path, cfg, done: dict, categories, heights, trials: int, seed
     for category in categories:
         for height in heights:
             recs = [r for (c, h, k), r in done.items() if c == category and h == float(height) and k < trials]
-            outcomes = [r["outcome"] for r in recs]
+            # under the configured rule, also for a resumed log written under the other one
+            outcomes = [rule_outcome(r, cfg.success_rule) for r in recs]
             rate = float(np.mean([o == "success" for o in outcomes])) if recs else 0.0
             fails = {o: outcomes.count(o) for o in REASONS}
             outs = {rule: [rule_outcome(r, rule) for r in recs] for rule in SUCCESS_RULES}
@@ -74,7 +75,8 @@ def summarise(out: Path, cfg, done: dict, categories, heights, trials: int, seed
     doc = dict(result_header("pickup_oracle", seeds=list(range(seed, seed + trials)), trials=trials,
                              settings=dict(asdict(cfg), categories=list(categories), heights=list(heights))),
                per_category=per,
-               overall_success_rate=float(np.mean([r["outcome"] == "success" for r in all_recs])) if all_recs else 0.0,
+               overall_success_rate=float(np.mean([rule_outcome(r, cfg.success_rule) == "success" for r in all_recs]))
+               if all_recs else 0.0,
                overall_success_rate_by_rule={
                    rule: float(np.mean([rule_outcome(r, rule) == "success" for r in all_recs])) if all_recs else 0.0
                    for rule in SUCCESS_RULES},

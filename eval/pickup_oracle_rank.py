@@ -9,12 +9,44 @@ import numpy as np
 import torch
 
 
+def closing_lever_m(grasps_world: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """Lever of the target's weight about each grasp's closing line (m): the horizontal distance from the
+    centre to that line, times the horizontal part of the closing axis (gravity's torque about the line
+    per newton). A rim grasp closing along the radius has none; one closing across it lets the held bowl
+    turn about the pads. Shape: (K, 4, 4), (3,) -> (K,)."""
+    rel = centre.to(grasps_world)[None, :2] - grasps_world[:, :2, 3]  # centre (3,) or (2,)
+    y = grasps_world[:, :2, 1]
+    return (rel[:, 0] * y[:, 1] - rel[:, 1] * y[:, 0]).abs()
+
+
+def ring_centre_xy(points: torch.Tensor, band_m: float = 0.01, max_rms_m: float = 0.004,
+                   min_points: int = 20) -> torch.Tensor | None:
+    """Centre (world xy) of a circle fitted (least squares, Kasa) to the seen points within ``band_m`` of
+    the highest one, when they lie on a ring (rms distance to the circle at most ``max_rms_m``): the rim of
+    a bowl or a cup, whose seen points (near lip, far inner wall) crowd one side of the box seen from
+    above; None for a filled top (a box, a can) or too few points. Shape: (N, 3) -> (2,) or None."""
+    top = points[points[:, 2] >= points[:, 2].max() - band_m]
+    if len(top) < min_points:
+        return None
+    xy = top[:, :2].to(torch.float64)
+    a = torch.cat([2 * xy, torch.ones(len(xy), 1, dtype=xy.dtype)], 1)
+    sol = torch.linalg.lstsq(a, (xy ** 2).sum(-1, keepdim=True)).solution[:, 0]
+    centre, radius2 = sol[:2], sol[2] + (sol[:2] ** 2).sum()
+    if float(radius2) <= 0:
+        return None
+    rms = ((torch.linalg.norm(xy - centre, dim=-1) - radius2.sqrt()) ** 2).mean().sqrt()
+    return centre.to(points.dtype) if float(rms) <= max_rms_m else None
+
+
 def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: torch.Tensor | None,
-                    threshold: float, near_centre_m: float):
+                    threshold: float, near_centre_m: float, far_max_lever_m: float = float("inf"),
+                    lever_centre: torch.Tensor | None = None):
     """Candidates re-ordered for the planner: TCP within ``near_centre_m`` of the target's centre
     estimate before farther (the task wants the TCP within 0.1 m of the object's centre while
     lifted), and within each, RM-reachable (``reach >= threshold``) before not; the given (detector)
-    order within a near group, closest first within a far group.
+    order within a near group; within a far group, those whose weight's lever about the closing line
+    (:func:`closing_lever_m`, about ``lever_centre`` where given, e.g. :func:`ring_centre_xy`, else
+    ``centre``) is at most ``far_max_lever_m`` first, each part closest first.
 
     Shape: (K, 4, 4), (K,), (3,) -> ordered poses (K, 4, 4), reachable flags (K,), reachabilities (K,).
     """
@@ -22,8 +54,11 @@ def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: tor
     dist = torch.zeros_like(reach) if centre is None else \
         torch.linalg.norm(grasps_world[:, :3, 3] - centre.to(grasps_world), dim=-1)
     near = dist <= near_centre_m
-    # groups (near, reachable) first; the far groups by distance to the centre (closest first)
-    key = 10.0 * (2 * (~near).long() + (~ok).long()).to(reach) + torch.where(near, 0.0, dist.clamp(max=9.0))
+    levered = torch.zeros_like(near) if centre is None else \
+        ~near & (closing_lever_m(grasps_world, centre if lever_centre is None else lever_centre) > far_max_lever_m)
+    # groups (near, reachable) first; the far groups by lever, then distance to the centre (closest first)
+    key = 10.0 * (2 * (~near).long() + (~ok).long()).to(reach) + 5.0 * levered.to(reach) + \
+        torch.where(near, 0.0, dist.clamp(max=4.0))
     order = torch.sort(key, stable=True).indices
     return grasps_world[order], ok[order], reach[order]
 

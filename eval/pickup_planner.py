@@ -257,31 +257,37 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
 
 def summarise(out: Path, cfg, done: dict, planners, categories, heights, trials: int, seed: int,
               wall_s: float, workers: int) -> dict:
-    """Per planner and category: success rate, failure counts, std across categories; table + JSON."""
+    """Per planner and category: success rate (``cfg.success_rule``, and the other task rule beside it),
+    failure counts, std across categories; table + JSON."""
+    from quadwbg_ms.tasks.pickup import SUCCESS_RULES
+
+    other = next(rule for rule in SUCCESS_RULES if rule != cfg.success_rule)
     per, rows, overall = {}, [], {}
     for p in planners:
-        rates, rates_grasped = [], []
+        rates, rates_other = [], []
         for category in categories:
             recs = [r for (pp, c, h, k), r in done.items()
                     if pp == p and c == category and h in map(float, heights) and k < trials]
-            outcomes = [r["outcome"] for r in recs]
+            # under the configured rule, also for a resumed log written under the other one
+            outcomes = [r.get(f"outcome_{cfg.success_rule}", r["outcome"]) for r in recs]
             rate = float(np.mean([o == "success" for o in outcomes])) if recs else 0.0
             rates.append(rate)
             fails = {o: outcomes.count(o) for o in REASONS}
-            # older records lack outcome_grasped (they did not lift: their outcome holds for both rules)
-            grasped = float(np.mean([r.get("outcome_grasped", r["outcome"]) == "success" for r in recs])) \
+            # older records lack outcome_<rule> (they did not lift: their outcome holds for both rules)
+            rate_other = float(np.mean([r.get(f"outcome_{other}", r["outcome"]) == "success" for r in recs])) \
                 if recs else 0.0
-            rates_grasped.append(grasped)
+            rates_other.append(rate_other)
             per.setdefault(p, {})[category] = dict(trials=len(recs), success_rate=rate, failures=fails,
-                                                   success_rate_grasped=grasped)
-            rows.append([p, category, len(recs), f"{100 * rate:.1f}", f"{100 * grasped:.1f}",
+                                                   **{f"success_rate_{other}": rate_other})
+            rows.append([p, category, len(recs), f"{100 * rate:.1f}", f"{100 * rate_other:.1f}",
                          " ".join(f"{k}={v}" for k, v in fails.items() if v) or "-"])
         overall[p] = dict(mean_success_rate=float(np.mean(rates)), std_across_categories=float(np.std(rates)),
-                          mean_success_rate_grasped=float(np.mean(rates_grasped)))
+                          **{f"mean_success_rate_{other}": float(np.mean(rates_other)),
+                             f"std_across_categories_{other}": float(np.std(rates_other))})
         rows.append([p, "mean (std)", "", f"{100 * np.mean(rates):.1f} ({100 * np.std(rates):.1f})",
-                     f"{100 * np.mean(rates_grasped):.1f}", ""])
+                     f"{100 * np.mean(rates_other):.1f} ({100 * np.std(rates_other):.1f})", ""])
     print_table(f"pick-up success, planner-driven, perception in the loop, base_5d, heights {list(heights)}",
-                ["planner", "category", "trials", f"success % ({cfg.success_rule})", "success % (grasped)",
+                ["planner", "category", "trials", f"success % ({cfg.success_rule})", f"success % ({other})",
                  "failures"], rows)
     secs = [r.get("seconds", 0.0) for r in done.values()]
     mean_s = float(np.mean(secs)) if secs else 0.0

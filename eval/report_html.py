@@ -78,7 +78,8 @@ def _pickup_section(doc: dict) -> tuple[list[str], list[list]]:
             fails = ", ".join(f"{k} {v}" for k, v in x.get("failures", {}).items() if v)
             rows.append([cat, height, f"{100 * x['success_rate']:.1f} ({x['trials']})", fails or "–",
                          PAPER_PICKUP.get(cat, "–")])
-    return ["category", "height (m)", "success % (trials)", "failures", "paper %"], rows
+    rule = doc.get("settings", {}).get("success_rule", "tcp_distance")
+    return ["category", "height (m)", f"success % ({rule}; trials)", "failures", "paper %"], rows
 
 
 def _planner_pickup_section(doc: dict) -> tuple[list[str], list[list]]:
@@ -93,7 +94,8 @@ def _planner_pickup_section(doc: dict) -> tuple[list[str], list[list]]:
         if o:
             rows.append([planner, "mean (std)", f"{100 * o['mean_success_rate']:.1f} "
                          f"({100 * o['std_across_categories']:.1f})", "", paper_mean if planner == "gorm" else "–"])
-    return ["planner", "category", "success % (trials)", "failures", "paper %"], rows
+    rule = doc.get("settings", {}).get("success_rule", "tcp_distance")
+    return ["planner", "category", f"success % ({rule}; trials)", "failures", "paper %"], rows
 
 
 def reach_table(doc: dict) -> tuple[list[str], list[list]]:

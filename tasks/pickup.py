@@ -62,9 +62,11 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
 
     **Success Conditions:**
     - the object is raised more than ``lift_height_m`` (0.35 m) above its resting height
-      with the TCP within ``tcp_distance_m`` (0.1 m) of the object's centre (``success_rule=
-      "tcp_distance"``, the default) or with both finger pads on it (``success_rule="grasped"``),
-      held for ``hold_steps`` (25) consecutive low-level steps, within 150 high-level steps
+      with both finger pads pressing on it (``success_rule="grasped"``, the default: the paper's
+      "the target object has been picked up") or with the TCP within ``tcp_distance_m`` (0.1 m)
+      of the object's centre (``success_rule="tcp_distance"``, the default before session 9: it
+      fails a drill lifted by its handle and a long box lifted at one end), held for
+      ``hold_steps`` (25) consecutive low-level steps, within 150 high-level steps
       (1200 env steps at 50 Hz). ``fallen`` reports a robot whose trunk fell or tipped. ``evaluate``
       reports both rules (``success_tcp_distance``, ``success_grasped``); ``success`` is the chosen one.
 
@@ -77,13 +79,13 @@ class PickUpEnv(ObjectSceneMixin, QuadWBGBaseEnv):
             (bottles and cups only).
         support_height: 0, 0.3, 0.75, 1.0 or ``"random"``.
         lift_height_m, tcp_distance_m, hold_steps: the success thresholds.
-        success_rule: ``"tcp_distance"`` or ``"grasped"`` (see ``SUCCESS_RULES``).
+        success_rule: ``"grasped"`` or ``"tcp_distance"`` (see ``SUCCESS_RULES``).
     """
 
     def __init__(self, *args, object_category: str | None = None, object_id: str | None = None,
                  object_path: str | None = None, transparent: bool = False, support_height="random",
                  lift_height_m: float = 0.35, tcp_distance_m: float = 0.1, hold_steps: int = 25,
-                 success_rule: str = "tcp_distance", **kwargs):
+                 success_rule: str = "grasped", **kwargs):
         self.object_names, self.object_dirs = self._resolve_objects(object_category, object_id, object_path,
                                                                     transparent)
         if support_height != "random":

@@ -212,7 +212,7 @@ def test_oracle_summary_reports_both_success_rules(tmp_path):
     assert cell["failures_by_rule"]["tcp_distance"]["slipped"] == 1
     assert cell["failures_by_rule"]["grasped"]["slipped"] == 0
     assert doc["overall_success_rate_by_rule"]["grasped"] == 0.5
-    assert json.loads((tmp_path / "pickup_oracle.json").read_text())["success_rule"] == "tcp_distance"
+    assert json.loads((tmp_path / "pickup_oracle.json").read_text())["success_rule"] == "grasped"
 
 
 def test_oracle_targets_side_grasp_faces_away_from_the_robot():

@@ -233,3 +233,83 @@ def test_grasp_tries_the_tilted_copies_after_all_other_candidates():
         if extra:
             assert torch.allclose(got[-extra:, 2, 0], torch.full((extra,), -0.8253356149, dtype=DT))
             assert float(got[-2, 2, 3]) == pytest.approx(0.78 + runner.cfg.back_off_m[0])
+
+
+def test_far_rim_grasps_closing_along_the_radius_come_first():
+    """Around a bowl (centre at the origin, rim at 8 cm, all grasps far), a grasp whose fingers close along
+    the radius has no lever about its closing line and goes before closer ones closing across it; with
+    ``far_max_lever_m`` infinite the far ones stay closest first; near grasps keep the detector's order."""
+    from quadwbg_ms.eval.pickup_oracle_rank import closing_lever_m, rank_candidates
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)  # closing along world y
+    at = [(0.075, 0.0), (0.0, 0.08), (0.0, 0.02), (0.01, 0.0)]  # across, radial (far); near, near
+    g = torch.stack([make_pose(down, torch.tensor([x, y, 0.03], dtype=DT)) for x, y in at])
+    centre = torch.tensor([0.0, 0.0, 0.02], dtype=DT)
+    assert closing_lever_m(g, centre).tolist() == pytest.approx([0.075, 0.0, 0.0, 0.01])
+    reach = torch.full((4,), 0.9, dtype=DT)
+
+    def order(lever_m):
+        poses, _, _ = rank_candidates(g, reach, centre, 0.65, 0.06, lever_m)
+        return [(round(float(p[0, 3]), 3), round(float(p[1, 3]), 3)) for p in poses]
+
+    assert order(0.03) == [(0.0, 0.02), (0.01, 0.0), (0.0, 0.08), (0.075, 0.0)]
+    assert order(float("inf")) == [(0.0, 0.02), (0.01, 0.0), (0.075, 0.0), (0.0, 0.08)]
+    assert PickupOracleConfig().far_max_lever_m == float("inf")  # off by default: no gain on the tuning seeds
+
+
+def test_ring_centre_fits_a_rim_seen_from_one_side_and_not_a_filled_top():
+    """Points on a 120-degree arc of a bowl's rim (8 cm, centred at (0.5, -0.2)) and an inner wall below it
+    give the rim's centre (the box around the seen points is off by centimetres); a box's filled top gives
+    none."""
+    from quadwbg_ms.eval.pickup_oracle_rank import box_centre_xy, ring_centre_xy
+
+    gen = torch.Generator().manual_seed(0)
+    ang = torch.linspace(-1.0, 1.0, 60, dtype=DT)
+    rim = torch.stack([0.5 + 0.08 * ang.cos(), -0.2 + 0.08 * ang.sin(), 0.04 + 0.002 * torch.rand(60, generator=gen,
+                                                                                                  dtype=DT)], -1)
+    wall = torch.stack([0.5 + 0.06 * ang.cos(), -0.2 + 0.06 * ang.sin(), torch.full_like(ang, 0.015)], -1)
+    cloud = torch.cat([rim, wall])
+    centre = ring_centre_xy(cloud)
+    assert centre is not None and torch.allclose(centre, torch.tensor([0.5, -0.2], dtype=DT), atol=2e-3)
+    assert float(torch.linalg.norm(box_centre_xy(cloud) - torch.tensor([0.5, -0.2], dtype=DT))) > 0.02
+    xy = torch.rand(400, 2, generator=gen, dtype=DT) * 0.1
+    top = torch.cat([xy, torch.full((400, 1), 0.05, dtype=DT)], 1)
+    assert ring_centre_xy(top) is None
+    assert ring_centre_xy(rim[:10]) is None  # too few points
+
+
+def test_rank_takes_the_lever_about_the_given_lever_centre():
+    """With the lever centre given (the rim's), a grasp closing along the line to it goes first even where
+    the centre estimate (off to one side) would call it levered."""
+    from quadwbg_ms.eval.pickup_oracle_rank import rank_candidates
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)  # closing along world y
+    g = torch.stack([make_pose(down, torch.tensor(p, dtype=DT)) for p in ([0.08, 0.0, 0.03], [0.0, 0.08, 0.03])])
+    reach = torch.full((2,), 0.9, dtype=DT)
+    off = torch.tensor([0.08, 0.03, 0.02], dtype=DT)  # centre estimate off the true centre (the origin)
+    poses, _, _ = rank_candidates(g, reach, off, 0.65, 0.0, 0.03)
+    assert float(poses[0, 0, 3]) == pytest.approx(0.08)  # about the estimate, the first has no lever
+    poses, _, _ = rank_candidates(g, reach, off, 0.65, 0.0, 0.03, torch.zeros(2, dtype=DT))
+    assert float(poses[0, 1, 3]) == pytest.approx(0.08)  # about the rim's centre, the second
+
+
+def test_runner_applies_the_lever_rule_only_where_the_top_is_a_ring():
+    """Without a fitted rim (a drill, a box) the far grasps stay closest first; with one, the grasp closing
+    along the line to the rim's centre goes first."""
+    from quadwbg_ms.control.manipulation import SwitchConfig
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)  # closing along world y
+    g = torch.stack([make_pose(down, torch.tensor(p, dtype=DT)) for p in ([0.075, 0.0, 0.03], [0.0, 0.08, 0.03])])
+    runner = object.__new__(OracleTrialRunner)
+    runner.cfg, runner.switch_config = PickupOracleConfig(far_max_lever_m=0.03), SwitchConfig()
+    runner.rm = SimpleNamespace(reachability=lambda poses: torch.full((len(poses),), 0.9))
+    centre = torch.tensor([0.0, 0.0, 0.02], dtype=DT)
+    runner._ring_xy = None
+    poses, _, _ = runner._rank(g, torch.eye(4, dtype=DT)[None], centre)
+    assert float(poses[0, 0, 3]) == pytest.approx(0.075)
+    runner._ring_xy = torch.zeros(2, dtype=DT)
+    poses, _, _ = runner._rank(g, torch.eye(4, dtype=DT)[None], centre)
+    assert float(poses[0, 1, 3]) == pytest.approx(0.08)

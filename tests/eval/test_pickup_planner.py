@@ -47,7 +47,7 @@ def test_short_episode_records_an_outcome_and_resumes(tmp_path):
     record = json.loads(lines[0])
     assert record["outcome"] in ("success",) + REASONS
     assert record["planner"] == "gorm" and record["high_level_steps"] <= 12
-    assert record["outcome_tcp_distance"] == record["outcome"] and "outcome_grasped" in record  # every record
+    assert record["outcome_grasped"] == record["outcome"] and "outcome_tcp_distance" in record  # every record
     assert 10 <= record["object_settle_steps"] <= cfg.object_settle_steps and isinstance(record["plan_attempts"], list)
     trace = record["trace"]
     n = record["high_level_steps"]

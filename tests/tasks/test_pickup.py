@@ -105,7 +105,8 @@ def test_legged_stand_holds_for_10_seconds(make_env):
 
 
 def test_support_heights_and_success_logic(make_env):
-    env = make_env(obs_mode="state", object_id="cube_box", support_height=0.75, hold_steps=3)
+    env = make_env(obs_mode="state", object_id="cube_box", support_height=0.75, hold_steps=3,
+                   success_rule="tcp_distance")
     env.reset(seed=1)
     u = env.unwrapped
     assert float(u.support_height_m[0]) == pytest.approx(0.75)
@@ -130,10 +131,10 @@ def test_support_heights_and_success_logic(make_env):
 
 
 def test_grasped_success_rule(make_env):
-    """success_rule="grasped": lifted with both pads pressing counts, whatever the TCP's distance to the
-    centre; the rest height can be taken again once the object has settled."""
-    env = make_env(obs_mode="state", object_id="cube_box", support_height=0.0, hold_steps=2, success_rule="grasped",
-                   tcp_distance_m=0.01)
+    """success_rule="grasped" (the default): lifted with both pads pressing counts, whatever the TCP's
+    distance to the centre; the rest height can be taken again once the object has settled."""
+    env = make_env(obs_mode="state", object_id="cube_box", support_height=0.0, hold_steps=2, tcp_distance_m=0.01)
+    assert env.unwrapped.success_rule == "grasped"
     env.reset(seed=1)
     u = env.unwrapped
     u.object_rest_z[:] = 0.0
