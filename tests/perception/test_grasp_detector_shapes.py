@@ -7,29 +7,13 @@ gripper across their rim wall, a box is best taken with the jaws square to its f
 
 import numpy as np
 import pytest
+from pinhole_views import visible_points
 
 from quadwbg_ms.perception import AntipodalGraspDetector, GraspDetectorConfig, GripperGeometry
 from quadwbg_ms.perception.pointcloud import min_area_rectangle_axes
 
 DOWN = np.array([0.0, 0.0, -1.0])
 MAX_WIDTH_M = GripperGeometry().max_width_m
-
-
-def _visible(points: np.ndarray, eye: np.ndarray, pixel_rad: float = 0.003) -> np.ndarray:
-    """Indices of the points nearest to ``eye`` along each ray bin (a pinhole z-buffer)."""
-    rel = points - eye
-    dist = np.linalg.norm(rel, axis=1)
-    forward = -eye / np.linalg.norm(eye)  # the camera looks at the origin
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    u = np.round((rel @ right) / (rel @ forward) / pixel_rad).astype(int)
-    v = np.round((rel @ up) / (rel @ forward) / pixel_rad).astype(int)
-    key = u * 100003 + v
-    order = np.lexsort((dist, key))
-    first = np.ones(len(order), bool)
-    first[1:] = key[order][1:] != key[order][:-1]
-    return order[first]
 
 
 def _revolved(profile: list[tuple[float, float]], n_around: int = 360, n_along: int = 12) -> np.ndarray:
@@ -57,7 +41,7 @@ def _view(target: np.ndarray, elevation_deg: float, azimuth_deg: float, distance
     floor = _floor()
     everything = np.concatenate([target, floor])
     label = np.r_[np.ones(len(target), bool), np.zeros(len(floor), bool)]
-    seen = _visible(everything, eye)
+    seen = visible_points(everything, eye)
     return everything[seen[label[seen]]], everything[seen[~label[seen]]], eye
 
 

@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from pinhole_views import visible_points
 
 from quadwbg_ms.perception import AntipodalGraspDetector, GraspDetectorConfig
 from quadwbg_ms.perception.grasp_contacts import LevelEdgeConfig, contact_quality
@@ -15,23 +16,6 @@ ON = LevelEdgeConfig()  # on by default
 OFF = LevelEdgeConfig(prior=0.0, skip_mirror=False)
 
 
-def _visible(points: np.ndarray, eye: np.ndarray, pixel_rad: float = 0.003) -> np.ndarray:
-    """Indices of the points nearest to ``eye`` along each ray bin (a pinhole z-buffer)."""
-    rel = points - eye
-    dist = np.linalg.norm(rel, axis=1)
-    forward = -eye / np.linalg.norm(eye)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    u = np.round((rel @ right) / (rel @ forward) / pixel_rad).astype(int)
-    v = np.round((rel @ up) / (rel @ forward) / pixel_rad).astype(int)
-    key = u * 100003 + v
-    order = np.lexsort((dist, key))
-    first = np.ones(len(order), bool)
-    first[1:] = key[order][1:] != key[order][:-1]
-    return order[first]
-
-
 def _view(target: np.ndarray, elevation_deg: float, azimuth_deg: float, distance_m: float = 0.6):
     """Visible target and floor points, and the camera position (the camera looks at the origin)."""
     e, a = np.deg2rad(elevation_deg), np.deg2rad(azimuth_deg)
@@ -41,7 +25,7 @@ def _view(target: np.ndarray, elevation_deg: float, azimuth_deg: float, distance
     floor = np.stack([fx.ravel(), fy.ravel(), np.zeros(fx.size)], axis=1)
     everything = np.concatenate([target, floor])
     label = np.r_[np.ones(len(target), bool), np.zeros(len(floor), bool)]
-    seen = _visible(everything, eye)
+    seen = visible_points(everything, eye)
     return everything[seen[label[seen]]], everything[seen[~label[seen]]], eye
 
 
