@@ -286,18 +286,18 @@ class OracleTrialRunner(BasePlacement):
         # touch the support or the floor in the collision model may be feasible a little shallower)
         backed = [offset_along_approach(candidates, -d) for d in self.cfg.back_off_m]
         # last: the top-down ones (and their first back-off) leaning about the closing axis
-        first = candidates[: self.cfg.max_candidates]
-        tilted = tilted_copies(torch.cat([first] + [offset_along_approach(first, -d) for d in self.cfg.back_off_m[:1]]),
-                               self.cfg.tilt_rad)
+        n = self.cfg.max_candidates
+        tilted = tilted_copies(torch.cat([candidates[:n]] + [b[:n] for b in backed[:1]]), self.cfg.tilt_rad)
+
+        def clear(grasps: torch.Tensor) -> torch.Tensor:  # the palm's clearance, where it is on
+            if self.cfg.palm_margin_m < 0 or len(grasps) == 0:
+                return grasps
+            return with_palm_clearance(grasps, self._cloud_world, self.cfg.palm_margin_m,
+                                       self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m)
+
         if centre is not None:
             candidates = with_deeper_copies(candidates, centre, self.cfg.push_in_m)
-        if self.cfg.palm_margin_m >= 0:
-            candidates = with_palm_clearance(candidates, self._cloud_world, self.cfg.palm_margin_m,
-                                             self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m)
-        if self.cfg.palm_margin_m >= 0 and len(tilted):
-            tilted = with_palm_clearance(tilted, self._cloud_world, self.cfg.palm_margin_m,
-                                         self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m)
-        candidates = torch.cat([candidates] + backed + [tilted])
+        candidates = torch.cat([clear(candidates)] + backed + [clear(tilted)])
         plan = self.planner.plan(self.q_cmd, candidates[None], base, supports)
         record.update(plan_failure=GraspFailure(int(plan.failure[0])).label,
                       candidate_failures=[GraspFailure(int(f)).label for f in plan.candidate_failure[0]])
