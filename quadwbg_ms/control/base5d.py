@@ -10,6 +10,12 @@ Action ``[vx, vy, yaw_rate, height, pitch]``: body-frame planar velocities (m/s)
 plus optional Gaussian tracking noise; the virtual joints follow these targets with a stiff
 PD drive and the legs are posed for the applied height and pitch (``robot.legs``). ``tau``
 and the noise are the parameters fitted to the legged controller's measured tracking.
+
+The planar targets (x, y, yaw) are kept within ``max_target_lead_m`` / ``max_target_lead_rad`` of
+the joints' actual positions. In free motion the drive lags its target by < 1 cm and 0.01 rad, so
+the cap never binds; against an obstacle (a table) it keeps the body pressed where it stopped, as
+legs would. Without it the target ran on through the obstacle while the trunk was held, and the
+stiff drive's growing pull launched the trunk past it (metres within a second).
 """
 
 from __future__ import annotations
@@ -62,9 +68,18 @@ class Base5DController(PDJointPosController):
         c, s = torch.cos(q[:, 3]), torch.sin(q[:, 3])
         x = q[:, 0] + (c * cmd[:, 0] - s * cmd[:, 1]) * dt
         y = q[:, 1] + (s * cmd[:, 0] + c * cmd[:, 1]) * dt
+        x, y, yaw = self._capped_lead(x, y, yaw)
         legs = leg_qpos(cmd[:, 3], cmd[:, 4])
         self._target_qpos = torch.cat([torch.stack([x, y, cmd[:, 3], yaw, cmd[:, 4]], dim=1), legs], dim=1)
         self.set_drive_targets(self._target_qpos)
+
+    def _capped_lead(self, x: torch.Tensor, y: torch.Tensor, yaw: torch.Tensor):
+        """Planar targets pulled back to within the configured lead of the actual joints. Shape: (N,) each."""
+        qx, qy, qyaw = self.qpos[:, 0], self.qpos[:, 1], self.qpos[:, 3]
+        dx, dy = x - qx, y - qy
+        scale = (self.config.max_target_lead_m / torch.hypot(dx, dy).clamp_min(1e-9)).clamp(max=1.0)
+        lead_yaw = (yaw - qyaw).clamp(-self.config.max_target_lead_rad, self.config.max_target_lead_rad)
+        return qx + dx * scale, qy + dy * scale, qyaw + lead_yaw
 
     def get_state(self) -> dict:
         return {"applied_command": self.applied_command}
@@ -87,6 +102,10 @@ class Base5DControllerConfig(PDJointPosControllerConfig):
     lag_tau_s: float = FITTED_LAG_TAU_S
     """Time constant of the first-order lag between command and applied command (s); default: fitted
     to the legged model-based controller (``quadwbg_ms.control.base5d_fitted``)."""
+    max_target_lead_m: float = 0.03
+    """Largest distance of the planar (x, y) target ahead of the actual virtual joints (module docstring)."""
+    max_target_lead_rad: float = 0.05
+    """Largest yaw target ahead of the actual yaw joint."""
     noise_std: tuple[float, float, float, float, float] | None = None
     """Std of the tracking noise per command dimension; None = noiseless. The fitted residual of the
     legged controller is ``quadwbg_ms.control.base5d_fitted.FITTED_NOISE_STD``."""

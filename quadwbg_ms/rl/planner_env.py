@@ -13,10 +13,11 @@ keeps every target. ``gorm_selection="top_reachability"`` (default) keeps, of ea
 feasible proposals, the ``gorm.num_candidates`` with the highest RM reachability (instead of a
 random subset): the reward then pulls the body towards the best base poses, not the nearest of
 any above the threshold (random candidates averaged 0.64-0.73 reachability by height, the best
-feasible proposal 0.78-0.90). There are no contacts in the twin: the trunk can pass through supports
-(GORM's candidates avoid them, the path to them is not checked); the ``support_collision`` reward
-term (weight in the reward dataclasses, 0 = off) penalises each step the body spheres touch the
-support box.
+feasible proposal 0.78-0.90). The body is blocked at the support and the object
+(``config.contacts``, :mod:`quadwbg_ms.rl.twin_contacts`): a step that would bring the trunk, a leg
+column or the ready arm into either leaves the trunk's planar pose where it was. The
+``support_collision`` reward term (weight in the reward dataclasses, 0 = off) penalises each step the
+body spheres touch the support box.
 
 With ``obs="masked_depth"`` (the paper's masked-depth ablation) the env also renders the masked wrist
 depth image of :mod:`quadwbg_ms.rl.masked_depth` (:meth:`PlannerTwinEnv.masked_depth`); the policy then
@@ -54,6 +55,7 @@ from quadwbg_ms.rl.twin import (
     command_from_action,
     ready_tcp_in_body,
 )
+from quadwbg_ms.rl.twin_contacts import BodyContacts, ContactBlockingConfig, obstacle_boxes
 
 logger = logging.getLogger(__name__)
 
@@ -97,6 +99,8 @@ class PlannerEnvConfig:
     gorm_build_proposals: int = 8192
     """With ``top_reachability``: proposals drawn per target (``GORMConfig.num_proposals``)."""
     twin: TwinConfig = field(default_factory=TwinConfig)
+    contacts: ContactBlockingConfig = field(default_factory=ContactBlockingConfig)
+    """Blocking of the body at the support and the object (``rl.twin_contacts``)."""
     masked_depth: MaskedDepthConfig = field(default_factory=MaskedDepthConfig)
     """Image size and noise with ``obs="masked_depth"``."""
     masked_depth_noise: bool = True
@@ -173,6 +177,7 @@ class PlannerTwinEnv:
         self.twin = Base5DTwin(e, config.twin)
         self.pool_supports = self.pool.supports()
         self.body_spheres = default_body_spheres()
+        self.contacts = BodyContacts(self.body_spheres, config.contacts)
         self.tcp_in_body = ready_tcp_in_body()
         self.pool_idx = torch.zeros(e, dtype=torch.long)
         self.gorm = self._gorm_rows(self.pool_idx)
@@ -269,7 +274,7 @@ class PlannerTwinEnv:
         cmd = command_from_action(a)
         if self.look_at is not None:  # the arm's targets for this step, from where the body starts it (as in the task)
             self.arm_q = self.look_at.step(self.arm_q, self._object_in_body())
-        self.twin.step_high_level(cmd, generator=self.gen)
+        blocked = self._step_twin(cmd)
         base = self.twin.base_pose()
         parts = self._reward_terms(base, a, cmd)
         weights = (self.config.gorm_weights if self.config.reward == "gorm" else self.config.vbc_weights).as_dict()
@@ -282,11 +287,32 @@ class PlannerTwinEnv:
         if len(ids):
             final[ids] = self.rm.reachability(target_in_body(base[ids], self.target_pose[ids]))
         log = {f"/planner/{k}": v.mean() for k, v in parts.items()}
+        log["/planner/blocked"] = blocked.float().mean()
         if len(ids):
             log["/planner/final_reachability"] = final[ids].mean()
         self.reset(ids)
         extras = dict(time_outs=done.clone(), final_reachability=final, log=log)
         return self.observation(), reward, done, extras
+
+    def _step_twin(self, cmd: torch.Tensor) -> torch.Tensor:
+        """One high-level step of the twin, blocked at obstacles; returns the blocked envs. Shape: (E,) bool."""
+        if not self.config.contacts.enabled:
+            self.twin.step_high_level(cmd, generator=self.gen)
+            return torch.zeros(self.num_envs, dtype=torch.bool)
+        state = self.twin.planar_state()
+        was_touching = self.touching()
+        self.twin.step_high_level(cmd, generator=self.gen)
+        blocked = self.touching() & ~was_touching
+        self.twin.restore_planar(blocked, state)
+        return blocked
+
+    def touching(self) -> torch.Tensor:
+        """Whether the body (with the arm at its ready pose) touches the support or the object. Shape: (E,) bool."""
+        idx = self.pool_idx
+        obstacles = obstacle_boxes(_index_supports(self.pool_supports, idx), *(
+            (self.pool.object_pose[idx], self.pool.object_extents_m[idx]) if self.config.contacts.include_object
+            else ()))
+        return self.contacts.touching(self.twin.base_pose(), obstacles)
 
     def support_contact(self, base: torch.Tensor | None = None) -> torch.Tensor:
         """1 where the body touches the env's support at ``base`` (default: the current pose). Shape: (E,)."""

@@ -28,6 +28,7 @@ from quadwbg_ms.reach import GORMConfig, ReachabilityMap, RMConfig, load_or_buil
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
 from quadwbg_ms.rl.planner_rewards import GORMRewardWeights, VBCRewardWeights
 from quadwbg_ms.rl.run_files import load_policy, plain
+from quadwbg_ms.rl.twin_contacts import ContactBlockingConfig
 from quadwbg_ms.rl.vec_env import OBS_GROUPS, PlannerVecEnv
 
 logger = logging.getLogger(__name__)
@@ -91,6 +92,9 @@ class TrainPlannerConfig:
     support_collision_weight: float = 0.0
     """Weight of the ``support_collision`` term (per step with the body touching the support; e.g.
     -1.0), added to either reward set; 0 = off."""
+    contact_blocking: bool = True
+    """Block the twin's body at the support and the object (``rl.twin_contacts``; False: it drives
+    through them, as the checkpoints before session 10 were trained)."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
 
@@ -156,7 +160,8 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
                                gorm_selection=cfg.gorm_selection,
                                gorm=GORMConfig(num_candidates=cfg.gorm_candidates),
                                gorm_weights=GORMRewardWeights(support_collision=cfg.support_collision_weight),
-                               vbc_weights=VBCRewardWeights(support_collision=cfg.support_collision_weight))
+                               vbc_weights=VBCRewardWeights(support_collision=cfg.support_collision_weight),
+                               contacts=ContactBlockingConfig(enabled=cfg.contact_blocking))
     env = _StatsVecEnv(PlannerTwinEnv(env_cfg, rm))
     setup_s = time.perf_counter() - t0
     train_cfg = rsl_rl_config(cfg)

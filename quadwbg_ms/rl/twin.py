@@ -125,6 +125,18 @@ class Base5DTwin:
         for _ in range(steps):
             self.step(command, generator)
 
+    def planar_state(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Copies of the virtual joints and their targets, to undo a step with :meth:`restore_planar`."""
+        return self.q.clone(), self.target_q.clone()
+
+    def restore_planar(self, mask: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]) -> None:
+        """Puts x, y and yaw of the envs in ``mask`` (E,) back to ``state`` (a blocked step); height and
+        pitch keep their new values."""
+        rows = torch.nonzero(mask.to(self.device)).squeeze(1)[:, None]
+        cols = torch.tensor([0, 1, 3], device=self.device)  # x, y, yaw of (x, y, z, yaw, pitch)
+        self.q[rows, cols] = state[0][rows, cols]
+        self.target_q[rows, cols] = state[1][rows, cols]
+
     def base_pose(self) -> torch.Tensor:
         """Trunk poses in the world, ``[Rz(yaw) Ry(pitch), (x, y, z)]``. Shape: (E, 4, 4)."""
         return make_pose(rot_z(self.q[:, 3]) @ rot_y(self.q[:, 4]), self.q[:, :3])
