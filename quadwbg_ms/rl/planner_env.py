@@ -276,7 +276,7 @@ class PlannerTwinEnv:
             self.arm_q = self.look_at.step(self.arm_q, self._object_in_body())
         blocked = self._step_twin(cmd)
         base = self.twin.base_pose()
-        parts = self._reward_terms(base, a, cmd)
+        parts = self._reward_terms(base, a, cmd, blocked)
         weights = (self.config.gorm_weights if self.config.reward == "gorm" else self.config.vbc_weights).as_dict()
         reward = sum(weights[k] * v for k, v in parts.items())
         self.last_last_action, self.last_action = self.last_action, a
@@ -287,7 +287,6 @@ class PlannerTwinEnv:
         if len(ids):
             final[ids] = self.rm.reachability(target_in_body(base[ids], self.target_pose[ids]))
         log = {f"/planner/{k}": v.mean() for k, v in parts.items()}
-        log["/planner/blocked"] = blocked.float().mean()
         if len(ids):
             log["/planner/final_reachability"] = final[ids].mean()
         self.reset(ids)
@@ -319,13 +318,15 @@ class PlannerTwinEnv:
         base = self.twin.base_pose() if base is None else base
         return terms.support_collision(self.body_spheres, _index_supports(self.pool_supports, self.pool_idx), base)
 
-    def _reward_terms(self, base: torch.Tensor, a: torch.Tensor, cmd: torch.Tensor) -> dict[str, torch.Tensor]:
+    def _reward_terms(self, base: torch.Tensor, a: torch.Tensor, cmd: torch.Tensor,
+                      blocked: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        blocked = torch.zeros(self.num_envs) if blocked is None else blocked.to(torch.float32)
         rate = terms.action_rate_l2(a, self.last_action)
         acc = terms.action_acceleration_l2(a, self.last_action, self.last_last_action)
         contact = self.support_contact(base)
         if self.config.reward == "gorm":
             return dict(gorm=terms.gorm_reward(self.gorm, base), action_rate_l2=rate, action_acceleration_l2=acc,
-                        support_collision=contact)
+                        support_collision=contact, body_blocked=blocked)
         w = self.config.vbc_weights
         dist = self._tcp_distance(base, self.target_pose)
         approach = terms.tcp_approach_progress(self.closest_tcp_m, dist, w.approach_scale_per_m)
@@ -337,7 +338,8 @@ class PlannerTwinEnv:
             base_distance_tanh=terms.base_distance_tanh(base, self.object_xy, w.base_distance_m,
                                                         w.base_distance_scale_per_m),
             stand_still_when_close=terms.stand_still_when_close(cmd, dist, w.close_distance_m, w.still_speed_scale),
-            action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero, support_collision=contact)
+            action_rate_l2=rate, action_acceleration_l2=acc, lift=zero, pick_up=zero, support_collision=contact,
+            body_blocked=blocked)
 
 
 __all__ = ["OBS_DIM", "PlannerEnvConfig", "PlannerTwinEnv", "build_gorm", "build_pool"]

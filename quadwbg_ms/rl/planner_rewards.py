@@ -6,8 +6,9 @@ Two reward sets (per high-level step, weights in the config dataclasses):
   plus the same small action-rate / acceleration penalties as the VBC set.
 * Both sets: ``support_collision``, 1 while a body sphere (trunk grid and leg columns,
   ``reach.BodySpheres``, the spheres GORM's own feasibility check uses) touches the support box.
-  The twin has no contacts, so without it a planner learns to drive the trunk through the table;
-  in the task the body then hits the table and is pushed off its path.
+  And ``body_blocked``, 1 on a step the twin blocked (``rl.twin_contacts``: the body, arm included,
+  would have entered the support or the object); in the task such a step presses the body or the
+  arm against the table or the object, which can knock the object off.
 * **VBC "w/o GORM"** (the paper's ablation: VBC's approach and assistant rewards): the TCP
   approach term ``tanh(10 max(0, closest-so-far - current))``, base heading cosine, base
   approach ``1 - tanh(2 max(0, d_base - 0.6 m))``, stand-still-when-close and the
@@ -37,6 +38,8 @@ class GORMRewardWeights:
     support_collision: float = 0.0
     """Per step with the body touching the support (:func:`support_collision`); 0 = off (the shipped
     checkpoints were trained without it)."""
+    body_blocked: float = 0.0
+    """Per step the twin blocked the body at the support or the object; 0 = off."""
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -58,6 +61,8 @@ class VBCRewardWeights:
     """VBC's pick-up bonus: needs the grasp module; no signal in the twin."""
     support_collision: float = 0.0
     """Per step with the body touching the support (:func:`support_collision`); 0 = off."""
+    body_blocked: float = 0.0
+    """Per step the twin blocked the body at the support or the object; 0 = off."""
     approach_scale_per_m: float = 10.0
     """Slope of the approach term's tanh."""
     base_distance_m: float = 0.6

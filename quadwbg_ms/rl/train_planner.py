@@ -92,6 +92,8 @@ class TrainPlannerConfig:
     support_collision_weight: float = 0.0
     """Weight of the ``support_collision`` term (per step with the body touching the support; e.g.
     -1.0), added to either reward set; 0 = off."""
+    body_blocked_weight: float = 0.0
+    """Weight of the ``body_blocked`` term (per step the twin blocked the body; e.g. -0.5); 0 = off."""
     contact_blocking: bool = True
     """Block the twin's body at the support and the object (``rl.twin_contacts``; False: it drives
     through them, as the checkpoints before session 10 were trained)."""
@@ -159,8 +161,10 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
                                seed=cfg.seed,
                                gorm_selection=cfg.gorm_selection,
                                gorm=GORMConfig(num_candidates=cfg.gorm_candidates),
-                               gorm_weights=GORMRewardWeights(support_collision=cfg.support_collision_weight),
-                               vbc_weights=VBCRewardWeights(support_collision=cfg.support_collision_weight),
+                               gorm_weights=GORMRewardWeights(support_collision=cfg.support_collision_weight,
+                                                              body_blocked=cfg.body_blocked_weight),
+                               vbc_weights=VBCRewardWeights(support_collision=cfg.support_collision_weight,
+                                                            body_blocked=cfg.body_blocked_weight),
                                contacts=ContactBlockingConfig(enabled=cfg.contact_blocking))
     env = _StatsVecEnv(PlannerTwinEnv(env_cfg, rm))
     setup_s = time.perf_counter() - t0

@@ -103,3 +103,19 @@ def test_twin_env_body_stops_at_the_table(rm, blocking):
     else:
         assert bool(ever_inside.all())
     assert math.isfinite(float(env.twin.q.sum()))
+
+
+def test_body_blocked_weight_reaches_the_reward(rm):
+    from quadwbg_ms.rl.planner_rewards import GORMRewardWeights
+
+    cfg = PlannerEnvConfig(num_envs=8, pool_size=8, heights_m=(0.75,),
+                           gorm_weights=GORMRewardWeights(body_blocked=-0.5))
+    env = PlannerTwinEnv(cfg, rm)
+    base, zeros = env.twin.base_pose(), torch.zeros(8, 5)
+    blocked = torch.tensor([True, False] * 4)
+    parts = env._reward_terms(base, zeros, zeros, blocked)
+    assert torch.equal(parts["body_blocked"], blocked.float())
+    weights = cfg.gorm_weights.as_dict()
+    total = sum(weights[k] * v for k, v in parts.items())
+    free = sum(weights[k] * v for k, v in parts.items() if k != "body_blocked")
+    assert torch.allclose(total - free, -0.5 * blocked.float())
