@@ -2,9 +2,10 @@
 
 Each instance is a procedural, watertight mesh (``shapes``) modelled on an object of VBC's
 set, with a density for its mass. The build writes per instance a visual OBJ, collision
-OBJs (convex hull for convex shapes, CoACD convex decomposition for concave ones: cups,
-bowls, drills) and ``meta.json``; ``catalog.json`` lists them all. Users add their own
-meshes with :func:`prepare_user_object`.
+OBJs (convex hull for convex shapes; for the concave cups, bowls and drills the exact convex
+pieces their ``shapes`` function builds, within ~2 mm of the visual surface) and ``meta.json``;
+``catalog.json`` lists them all. Users add their own meshes with :func:`prepare_user_object`
+(concave ones are split by CoACD).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ CATEGORIES = ("Ball", "Long Box", "Square Box", "Bottle", "Cup", "Bowl", "Drill"
 CONCAVE_CATEGORIES = ("Cup", "Bowl", "Drill")
 TRANSPARENT_CATEGORIES = ("Bottle", "Cup")
 """Categories that have a transparent/specular material variant (glass bottles and cups)."""
-BUILD_VERSION = 2
+BUILD_VERSION = 3
 
 
 class ObjectAssetError(ValueError):
@@ -131,10 +132,13 @@ def names_in_category(category: str) -> list[str]:
 
 
 def _canonicalise(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    """Put the mesh on z = 0, centred in x/y on its bounding box."""
+    """Put the mesh (and its ``convex_parts``, if any) on z = 0, centred in x/y on its bounding box."""
     lo, hi = mesh.bounds
+    offset = np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
     mesh = mesh.copy()
-    mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    mesh.apply_translation(offset)
+    if "convex_parts" in mesh.metadata:
+        mesh.metadata["convex_parts"] = [np.asarray(p) + offset for p in mesh.metadata["convex_parts"]]
     return mesh
 
 
@@ -154,8 +158,11 @@ def check_mesh(mesh: trimesh.Trimesh, source: str, max_extent_m: float = 0.5) ->
 
 
 def _collision_parts(mesh: trimesh.Trimesh, concave: bool) -> list[trimesh.Trimesh]:
+    """Convex collision pieces: the hull, the shape's own pieces (``shapes``), else CoACD's."""
     if not concave:
         return [mesh.convex_hull]
+    if "convex_parts" in mesh.metadata:
+        return [trimesh.convex.convex_hull(p) for p in mesh.metadata["convex_parts"]]
     import coacd
 
     coacd.set_log_level("error")
@@ -168,6 +175,8 @@ def _write_instance(mesh: trimesh.Trimesh, out: Path, meta: dict, concave: bool)
     out.mkdir(parents=True, exist_ok=True)
     (out / "visual.obj").write_text(trimesh.exchange.obj.export_obj(mesh, include_normals=True))
     parts = _collision_parts(mesh, concave)
+    for stale in out.glob("collision_*.obj"):  # an older build may have had more pieces
+        stale.unlink()
     for i, part in enumerate(parts):
         (out / f"collision_{i:02d}.obj").write_text(trimesh.exchange.obj.export_obj(part))
     meta = dict(meta, mass_kg=float(mesh.volume * meta["density_kg_m3"]), volume_m3=float(mesh.volume),

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from collections import Counter
 
+import numpy as np
 import pytest
 import sapien
 import trimesh
+from scipy.spatial import cKDTree
 
 from quadwbg_ms.objects import CATEGORIES, OBJECT_SPECS, ObjectAssetError, load_catalog, prepare_user_object
+from quadwbg_ms.objects import catalog as catalog_module
 from quadwbg_ms.paths import objects_dir
 
 
@@ -66,3 +69,50 @@ def test_user_mesh_errors(tmp_path, monkeypatch, make, match):
 def test_user_mesh_wrong_format(tmp_path):
     with pytest.raises(ObjectAssetError, match="format"):
         prepare_user_object(tmp_path / "mesh.fbx")
+
+
+def _halfspaces(part: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    hull = part.convex_hull
+    return hull.face_normals, np.einsum("ij,ij->i", hull.face_normals, hull.triangles[:, 0])
+
+
+def _outside_depth_m(visual: trimesh.Trimesh, parts: list[trimesh.Trimesh], per_part: int = 1500) -> np.ndarray:
+    """Distance outside the visual solid of points sampled uniformly in each collision piece (0 inside)."""
+    rng = np.random.default_rng(0)
+    surface, face = trimesh.sample.sample_surface(visual, 200_000, seed=0)
+    normal, tree = visual.face_normals[face], cKDTree(surface)
+    depths = []
+    for part in parts:
+        n, d = _halfspaces(part)
+        q = rng.uniform(*part.bounds, size=(40 * per_part, 3))
+        q = q[np.all(q @ n.T <= d, axis=1)][:per_part]
+        dist, j = tree.query(q)
+        depths.append(np.where(np.einsum("ij,ij->i", q - surface[j], normal[j]) > 0, dist, 0.0))
+    return np.concatenate(depths)
+
+
+@pytest.mark.parametrize("name", ["bowl_small", "paper_cup"])
+def test_concave_collision_follows_the_visual_surface(name, tmp_path):
+    """A bowl's or cup's collision pieces stay within 2.5 mm of the rendered surface and cover it;
+    a rebuild leaves no stale pieces.
+
+    (CoACD's 16 pieces had filled bowl_small's cavity 7 mm past it, paper_cup's 3.2 mm.)
+    """
+    spec = catalog_module.OBJECTS_BY_NAME[name]
+    mesh = catalog_module._canonicalise(spec.make())
+    (tmp_path / name).mkdir()
+    (tmp_path / name / "collision_99.obj").write_text("a piece left by an older build")
+    meta = catalog_module._write_instance(mesh, tmp_path / name, dict(density_kg_m3=spec.density_kg_m3), True)
+    visual = trimesh.load(tmp_path / name / "visual.obj", force="mesh")
+    parts = [trimesh.load(f, force="mesh") for f in sorted((tmp_path / name).glob("collision_*.obj"))]
+    assert 1 < len(parts) == meta["num_collision_parts"] <= 65
+    depth_m = _outside_depth_m(visual, parts)
+    assert depth_m.max() < 2.5e-3
+    assert np.mean(depth_m > 0.5e-3) < 0.15
+    # no holes: points 1 mm under the visual surface lie in some piece (bar the rim's sharp edges)
+    points, face = trimesh.sample.sample_surface(visual, 5000, seed=1)
+    points = points - 1e-3 * visual.face_normals[face]
+    covered = np.zeros(len(points), bool)
+    for n, d in map(_halfspaces, parts):
+        covered |= np.all(points @ n.T <= d + 1e-9, axis=1)
+    assert covered.mean() > 0.99
