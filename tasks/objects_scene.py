@@ -15,6 +15,20 @@ from quadwbg_ms.objects import CATEGORIES, TRANSPARENT_CATEGORIES, load_catalog,
 from quadwbg_ms.paths import objects_dir
 
 
+def collision_density_kg_m3(meta: dict) -> float:
+    """Density to give each collision piece so the actor weighs the instance's ``mass_kg``.
+
+    SAPIEN sums density x volume over the pieces, and a concave object's convex pieces overlap and
+    reach slightly past the visual solid, so the catalog density would make it heavier (the
+    CoACD-filled bowls had weighed ~2x). Builds before ``collision_volume_m3`` was recorded keep
+    the catalog density.
+    """
+    volume = meta.get("collision_volume_m3")
+    if not volume or "mass_kg" not in meta:
+        return float(meta["density_kg_m3"])
+    return float(meta["mass_kg"]) / float(volume)
+
+
 def _check_choice(name: str, value, choices) -> None:
     if value not in choices:
         raise ValueError(f"invalid {name}={value!r}; valid choices: {', '.join(map(repr, choices))}")
@@ -61,8 +75,9 @@ class ObjectSceneMixin:
             folder = self.object_dirs[int(k)]
             meta = json.loads((folder / "meta.json").read_text())
             builder = self.scene.create_actor_builder()
+            density = collision_density_kg_m3(meta)
             for part in sorted(folder.glob("collision_*.obj")):
-                builder.add_convex_collision_from_file(str(part), material=pad, density=meta["density_kg_m3"])
+                builder.add_convex_collision_from_file(str(part), material=pad, density=density)
             builder.add_visual_from_file(str(folder / "visual.obj"), material=self._object_material(meta))
             builder.initial_pose = sapien.Pose(p=[0, 0, 2.0 + i])
             builder.set_scene_idxs([i])

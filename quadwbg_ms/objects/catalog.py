@@ -29,7 +29,7 @@ CATEGORIES = ("Ball", "Long Box", "Square Box", "Bottle", "Cup", "Bowl", "Drill"
 CONCAVE_CATEGORIES = ("Cup", "Bowl", "Drill")
 TRANSPARENT_CATEGORIES = ("Bottle", "Cup")
 """Categories that have a transparent/specular material variant (glass bottles and cups)."""
-BUILD_VERSION = 3
+BUILD_VERSION = 4
 
 
 class ObjectAssetError(ValueError):
@@ -181,7 +181,7 @@ def _write_instance(mesh: trimesh.Trimesh, out: Path, meta: dict, concave: bool)
         (out / f"collision_{i:02d}.obj").write_text(trimesh.exchange.obj.export_obj(part))
     meta = dict(meta, mass_kg=float(mesh.volume * meta["density_kg_m3"]), volume_m3=float(mesh.volume),
                 extents_m=[float(x) for x in mesh.extents], num_collision_parts=len(parts),
-                triangles=int(len(mesh.faces)))
+                collision_volume_m3=float(sum(p.volume for p in parts)), triangles=int(len(mesh.faces)))
     (out / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     return meta
 

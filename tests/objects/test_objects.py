@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 from quadwbg_ms.objects import CATEGORIES, OBJECT_SPECS, ObjectAssetError, load_catalog, prepare_user_object
 from quadwbg_ms.objects import catalog as catalog_module
 from quadwbg_ms.paths import objects_dir
+from quadwbg_ms.tasks.objects_scene import collision_density_kg_m3
 
 
 def test_catalog_has_34_instances_in_7_categories():
@@ -37,11 +38,13 @@ def test_instance_is_watertight_graspable_and_loads(name):
     scene = sapien.Scene()
     builder = scene.create_actor_builder()
     for part in parts:
-        builder.add_convex_collision_from_file(str(part), density=meta["density_kg_m3"])
+        builder.add_convex_collision_from_file(str(part), density=collision_density_kg_m3(meta))
     builder.add_visual_from_file(str(folder / "visual.obj"))
     actor = builder.build(name=name)
     body = actor.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
-    assert body.mass > 0.005
+    # the simulated body weighs the instance's mass, though its convex pieces overlap and pass the visual
+    # solid (the task's density; PhysX's cooked hulls lose up to ~4 %: balls 0.96; catalog density: bowls 1.14)
+    assert body.mass == pytest.approx(meta["mass_kg"], rel=0.05)
 
 
 def test_user_mesh_round_trip(tmp_path, monkeypatch):
