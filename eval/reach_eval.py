@@ -8,6 +8,11 @@ grasp relative to the body at the end, in %. Measured on the batched twin (many 
 the ManiSkill task (fewer: one CPU env runs a few hundred control steps/s). A ``stand_still``
 row (nominal command throughout) shows the reachability of the start poses.
 
+The same final poses are also read two more ways: by the RM bin that holds them (no
+interpolation, ``rm.bin_reachability``; the interpolated value blends the bins within ~1 rad and
+reads ~0.87 on poses the arm does reach) and by the IK check (``reach.IKReachCheck``: does the
+arm reach the exact pose within its limits and free of the body; the share of trials).
+
 The ``masked_depth`` policy (the paper's ablation: the masked wrist depth image instead of the
 target pose, trained with the VBC rewards) sees, on the twin, the ray-cast image of
 :mod:`quadwbg_ms.rl.masked_depth` and, in ManiSkill, the renderer's depth under the ground-truth
@@ -19,12 +24,13 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
 from quadwbg_ms.paths import assets_dir
-from quadwbg_ms.reach import RMConfig, load_or_build
+from quadwbg_ms.reach import IKReachCheck, RMConfig, load_or_build
 from quadwbg_ms.rl.masked_depth import MaskedDepthConfig
 from quadwbg_ms.rl.planner_env import PlannerEnvConfig, PlannerTwinEnv
 from quadwbg_ms.rl.planner_policy import PlannerPolicy
@@ -63,8 +69,10 @@ def _obs_kind(policy) -> str:
     return getattr(policy, "obs", "pose")
 
 
-def twin_reachability(policy, height_m: float, trials: int, seed: int, rm) -> dict:
-    """Final reachability of ``trials`` twin episodes at one support height.
+def twin_reachability(policy, height_m: float, trials: int, seed: int, rm,
+                      ik_check: IKReachCheck | None = None) -> dict:
+    """Final reachability of ``trials`` twin episodes at one support height (also read by the RM's
+    bin and verified by IK, :func:`_other_readings`).
 
     ``policy(obs)`` maps (N, 38) -> (N, 5); a policy whose ``obs`` attribute is ``masked_depth`` is
     called ``policy(obs, depth)`` with the twin's masked depth image.
@@ -88,10 +96,21 @@ def twin_reachability(policy, height_m: float, trials: int, seed: int, rm) -> di
     assert bool(done.all())
     reach = extras["final_reachability"]
     by_step[str(HIGH_LEVEL_STEPS)] = float(reach.mean())
+    final = extras["final_target_in_body"]
     return dict(mean=float(reach.mean()), std=float(reach.std()), trials=trials,
                 share_above_threshold=float((reach >= REACH_THRESHOLD).float().mean()),
                 share_with_gorm_candidates=feasible, mean_by_step=by_step,
-                latch=latch_statistics(torch.stack(history + [reach])))
+                latch=latch_statistics(torch.stack(history + [reach])),
+                **_other_readings(final, rm, ik_check))
+
+
+def _other_readings(target_in_body: torch.Tensor, rm, ik_check: IKReachCheck | None) -> dict:
+    """The final target poses read two more ways: the RM bin holding them (no interpolation) and the
+    IK check (does the arm reach the pose, within limits and free of the body). Shape: (N, 4, 4)."""
+    ik_check = ik_check if ik_check is not None else IKReachCheck()
+    ok = ik_check(target_in_body.double())
+    return dict(bin_mean=float(rm.bin_reachability(target_in_body).mean()), ik_share=float(ok.float().mean()),
+                ik_values=[int(v) for v in ok])
 
 
 def latch_statistics(history: torch.Tensor, thresholds: tuple[float, ...] = LATCH_THRESHOLDS) -> dict:
@@ -134,7 +153,7 @@ def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) 
     masked = _obs_kind(policy) == "masked_depth"
     env = ManiSkillPlannerEnv(support_height=height_m, masked_depth=MaskedDepthConfig() if masked else None)
     act = (lambda o: policy(o, env.masked_depth())) if masked else policy
-    values, t0 = [], time.perf_counter()
+    values, finals, t0 = [], [], time.perf_counter()
     try:
         with torch.inference_mode():
             for k in range(trials):
@@ -142,16 +161,27 @@ def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) 
                 for _ in range(HIGH_LEVEL_STEPS):
                     obs = env.step(act(obs))
                 values.append(reachability_now(env, rm))
+                finals.append(env.target_in_body()[0].to(torch.float64))
     finally:
         env.close()
-    return _summary(values, [seed + k for k in range(trials)], time.perf_counter() - t0)
+    wall_s = time.perf_counter() - t0
+    other = _other_readings(torch.stack(finals), rm, None) if finals else {}
+    return dict(_summary(values, [seed + k for k in range(trials)], wall_s),
+                bin_values=[float(v) for v in rm.bin_reachability(torch.stack(finals))] if finals else [],
+                ik_values=other.get("ik_values", []))
 
 
-def _summary(values: list[float], seeds: list[int], wall_s: float) -> dict:
+def _summary(values: list[float], seeds: list[int], wall_s: float, bin_values: list[float] | None = None,
+             ik_values: list[int] | None = None) -> dict:
     t = torch.tensor(values)
-    return dict(mean=float(t.mean()), std=float(t.std()) if len(values) > 1 else 0.0, trials=len(values),
-                share_above_threshold=float((t >= REACH_THRESHOLD).float().mean()), seeds=seeds, values=values,
-                wall_s_per_episode=round(wall_s / max(len(values), 1), 1))
+    out = dict(mean=float(t.mean()), std=float(t.std()) if len(values) > 1 else 0.0, trials=len(values),
+               share_above_threshold=float((t >= REACH_THRESHOLD).float().mean()), seeds=seeds, values=values,
+               wall_s_per_episode=round(wall_s / max(len(values), 1), 1))
+    if bin_values:
+        out.update(bin_mean=sum(bin_values) / len(bin_values), bin_values=bin_values)
+    if ik_values:
+        out.update(ik_share=sum(ik_values) / len(ik_values), ik_values=ik_values)
+    return out
 
 
 MANISKILL_SHARD_TRIALS = 25
@@ -179,7 +209,7 @@ def _finished_shards(path: Path | None, jobs: list[tuple]) -> list[dict]:
         except json.JSONDecodeError:  # a line cut off by a crash
             continue
         key = json.dumps(r.get("job"))
-        if key in wanted:
+        if key in wanted and "ik_values" in r:  # shards written before the IK check are run again
             found[key] = r
     return list(found.values())
 
@@ -219,8 +249,14 @@ def maniskill_table(policies: tuple[str, ...], heights: tuple[float, ...], trial
             mine = sorted((r for r in parts if r["name"] == name and r["height"] == h), key=lambda r: r["seeds"][0])
             table.setdefault(name, {})[str(h)] = _summary(
                 [v for r in mine for v in r["values"]], [s for r in mine for s in r["seeds"]],
-                sum(r["wall_s_per_episode"] * r["trials"] for r in mine))
+                sum(r["wall_s_per_episode"] * r["trials"] for r in mine),
+                [v for r in mine for v in r["bin_values"]], [v for r in mine for v in r["ik_values"]])
     return table
+
+
+def _pct(summary: dict, key: str) -> float | None:
+    """``100 * summary[key]`` rounded, None where the reading is missing."""
+    return round(100 * summary[key], 2) if summary.get(key) is not None else None
 
 
 def _row(name: str, vals) -> str:
@@ -262,9 +298,10 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
     rm = load_or_build(RMConfig(), progress=False)
     twin_names = list(policies) + (["stand_still"] if twin_baseline and "stand_still" not in policies else [])
     results: dict = {"twin": {}, "maniskill": {}}
+    ik_check = IKReachCheck()
     for name in twin_names:
         fn = _policy_fn(name, checkpoints)
-        results["twin"][name] = {str(h): twin_reachability(fn, h, trials, seed, rm) for h in heights}
+        results["twin"][name] = {str(h): twin_reachability(fn, h, trials, seed, rm, ik_check) for h in heights}
     if maniskill_trials > 0:
         results["maniskill"] = maniskill_table(tuple(policies), tuple(heights), maniskill_trials, seed, checkpoints,
                                                workers, backend, out_dir / "reach_maniskill_shards.jsonl")
@@ -281,6 +318,15 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
     for where, rows in results.items():
         for name, per_h in rows.items():
             print(_row(f"{where}: {name}", [100 * per_h[str(h)]["share_above_threshold"] for h in heights]))
+    print("\nThe same final poses read by the RM bin holding them (no interpolation), mean (%)")
+    for where, rows in results.items():
+        for name, per_h in rows.items():
+            print(_row(f"{where}: {name}", [_pct(per_h[str(h)], "bin_mean") for h in heights]))
+    print("\nIK-verified (%): share of trials whose target grasp the arm reaches from the final body pose"
+          "\n(multi-start IK within the joint limits, free of the body; the RM's own criterion, exact pose)")
+    for where, rows in results.items():
+        for name, per_h in rows.items():
+            print(_row(f"{where}: {name}", [_pct(per_h[str(h)], "ik_share") for h in heights]))
     print("\nTwin: share of trials (%) whose reachability reaches t at some step (an RM switch at t latches)")
     for name, per_h in results["twin"].items():
         for t in LATCH_THRESHOLDS:
@@ -288,6 +334,10 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
     payload = dict(
         figures_percent={where: {name: {str(h): round(100 * v[str(h)]["mean"], 2) for h in heights}
                                  for name, v in rows.items()} for where, rows in results.items()},
+        bin_reachability_percent={where: {name: {str(h): _pct(v[str(h)], "bin_mean") for h in heights}
+                                          for name, v in rows.items()} for where, rows in results.items()},
+        ik_reachable_percent={where: {name: {str(h): _pct(v[str(h)], "ik_share") for h in heights}
+                                      for name, v in rows.items()} for where, rows in results.items()},
         share_above_threshold_percent={where: {name: {str(h): round(100 * v[str(h)]["share_above_threshold"], 2)
                                                       for h in heights} for name, v in rows.items()}
                                        for where, rows in results.items()},
@@ -296,7 +346,7 @@ def run(out_dir: Path, trials: int, heights: tuple[float, ...] = PAPER_HEIGHTS_M
                       policies=list(policies), seed=seed, workers=workers, backend=backend,
                       high_level_steps=HIGH_LEVEL_STEPS,
                       control_steps_per_high_level=8, object_category="Cup", rm="RMConfig() default",
-                      reach_threshold=REACH_THRESHOLD,
+                      reach_threshold=REACH_THRESHOLD, ik_check=asdict(ik_check.config),
                       checkpoints=str(checkpoints),
                       masked_depth_source=dict(twin="ray-cast cylinder + stereo-like noise",
                                                maniskill="ideal depth under the ground-truth mask")),

@@ -7,6 +7,7 @@ Typical use::
     from quadwbg_ms.reach import GORM, RMConfig, load_or_build
     rm = load_or_build(RMConfig())                         # cached; ~1-2 min to build once
     r = rm.reachability(target_in_body)                   # (N, 4, 4) -> (N,)
+    ok = IKReachCheck()(target_in_body)                   # the same poses, IK-verified (N,) bool
     centre_m, radius_m = load_or_build(RMConfig(ee_frame="camera_link")).tracking_sphere()
     gorm = GORM.build(target_pose_world, rm, supports)    # (E, 4, 4), once per target
     r_gorm = gorm.reward(base_pose_world)                 # (E, 4, 4) -> (E,), each step
@@ -21,6 +22,7 @@ from quadwbg_ms.reach.grid import VoxelGrid
 from quadwbg_ms.reach.ik import BatchIKResult, IKConfig, solve_ik_batch
 from quadwbg_ms.reach.rm import ReachabilityMap, cache_path, description_hash, load_or_build
 from quadwbg_ms.reach.supports import BodySpheres, SupportBoxes
+from quadwbg_ms.reach.verify import IKReachCheck, IKReachCheckConfig
 from quadwbg_ms.reach.workspace import WorkspaceConfig, WorkspaceResult, compute_workspace
 
 __all__ = [
@@ -32,6 +34,8 @@ __all__ = [
     "GORM",
     "GORMConfig",
     "IKConfig",
+    "IKReachCheck",
+    "IKReachCheckConfig",
     "RMConfig",
     "ReachabilityMap",
     "SupportBoxes",

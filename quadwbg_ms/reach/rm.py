@@ -158,6 +158,18 @@ class ReachabilityMap:
         weights = w_v[:, :, None] * w_o[:, None, :]
         return (vals * weights).sum((1, 2)) * (1.0 / 255.0)
 
+    def bin_reachability(self, poses: torch.Tensor) -> torch.Tensor:
+        """Score of the bin holding each pose (its voxel, its nearest orientation), no interpolation:
+        1 reachable, ``partial_bin_value`` hit only, 0 otherwise or outside the grid. The classic
+        oriented-RM lookup (Vahrenkamp et al. 2013); :meth:`reachability` is its smooth version.
+
+        Shape: (N, 4, 4) -> (N,) in [0, 1].
+        """
+        vox, ori, inside = self.bin_of(poses)
+        flat = vox.clamp_min(0) * self.orientations.shape[0] + ori
+        score = self._score_flat[flat].to(self.orientations.dtype) * (1.0 / 255.0)
+        return torch.where(inside, score, torch.zeros((), dtype=score.dtype, device=score.device))
+
     def position_index(self, points_m: torch.Tensor) -> torch.Tensor:
         """Trilinearly interpolated voxel reachability index at points (body frame).
 

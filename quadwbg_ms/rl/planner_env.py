@@ -268,7 +268,8 @@ class PlannerTwinEnv:
         Returns:
             obs (E, 38) after auto-reset, reward (E,), done (E,) bool, extras with ``time_outs`` (E,),
             ``final_reachability`` (E,) (reachability at the last step of finished episodes, NaN
-            elsewhere) and ``log`` (mean reward terms).
+            elsewhere), ``final_target_in_body`` (E, 4, 4) (the target grasp in the body frame then,
+            NaN elsewhere) and ``log`` (mean reward terms).
         """
         a = action.detach().to(torch.float32).clamp(-1.0, 1.0)
         cmd = command_from_action(a)
@@ -283,14 +284,16 @@ class PlannerTwinEnv:
         self.episode_length += 1
         done = self.episode_length >= self.config.episode_high_level_steps
         final = torch.full((self.num_envs,), float("nan"))
+        final_target = torch.full((self.num_envs, 4, 4), float("nan"))
         ids = torch.nonzero(done).squeeze(1)
         if len(ids):
-            final[ids] = self.rm.reachability(target_in_body(base[ids], self.target_pose[ids]))
+            final_target[ids] = target_in_body(base[ids], self.target_pose[ids]).to(final_target.dtype)
+            final[ids] = self.rm.reachability(final_target[ids])
         log = {f"/planner/{k}": v.mean() for k, v in parts.items()}
         if len(ids):
             log["/planner/final_reachability"] = final[ids].mean()
         self.reset(ids)
-        extras = dict(time_outs=done.clone(), final_reachability=final, log=log)
+        extras = dict(time_outs=done.clone(), final_reachability=final, final_target_in_body=final_target, log=log)
         return self.observation(), reward, done, extras
 
     def _step_twin(self, cmd: torch.Tensor) -> torch.Tensor:

@@ -64,7 +64,8 @@ def test_maniskill_shards_merge_in_seed_order(monkeypatch, tmp_path):
 
     def fake(policy, height, trials, seed, rm):
         values = [0.01 * (s % 7) + height for s in range(seed, seed + trials)]
-        return reach_eval._summary(values, list(range(seed, seed + trials)), 0.0)
+        return reach_eval._summary(values, list(range(seed, seed + trials)), 0.0, bin_values=values,
+                                   ik_values=[s % 2 for s in range(seed, seed + trials)])
 
     monkeypatch.setattr(reach_eval, "maniskill_reachability", fake)
     monkeypatch.setattr(reach_eval, "MANISKILL_SHARD_TRIALS", 2)
@@ -74,6 +75,7 @@ def test_maniskill_shards_merge_in_seed_order(monkeypatch, tmp_path):
     assert cell["seeds"] == [10, 11, 12, 13, 14] and cell["trials"] == 5
     assert cell["values"] == [0.01 * (s % 7) + 0.3 for s in range(10, 15)]
     assert abs(cell["mean"] - sum(cell["values"]) / 5) < 1e-6
+    assert cell["ik_values"] == [0, 1, 0, 1, 0] and abs(cell["ik_share"] - 0.4) < 1e-9
 
 
 def test_unknown_planner_is_a_clear_error(tmp_path):
@@ -93,7 +95,8 @@ def test_maniskill_shards_resume_from_their_log(monkeypatch, tmp_path):
     def fake(policy, height, trials, seed, rm):
         calls.append((height, seed))
         values = [0.02 * (s % 5) + height for s in range(seed, seed + trials)]
-        return reach_eval._summary(values, list(range(seed, seed + trials)), 0.0)
+        return reach_eval._summary(values, list(range(seed, seed + trials)), 0.0, bin_values=values,
+                                   ik_values=[1] * trials)
 
     monkeypatch.setattr(reach_eval, "maniskill_reachability", fake)
     monkeypatch.setattr(reach_eval, "MANISKILL_SHARD_TRIALS", 2)
@@ -108,3 +111,13 @@ def test_maniskill_shards_resume_from_their_log(monkeypatch, tmp_path):
     log.write_text("\n".join(lines[:4]) + "\n" + lines[4][:20] + "\n")  # two shards lost, one line cut
     assert reach_eval.maniskill_table(*args, backend="serial", shards_path=log) == full
     assert sorted(calls) == [(0.3, 12), (0.3, 14)]
+    # a shard written before the IK check (no ik_values) is run again
+    import json
+
+    lines = log.read_text().splitlines()
+    old = json.loads(lines[0])
+    old.pop("ik_values"), old.pop("ik_share")
+    log.write_text("\n".join([json.dumps(old)] + lines[1:]) + "\n")
+    calls.clear()
+    assert reach_eval.maniskill_table(*args, backend="serial", shards_path=log) == full
+    assert calls == [(old["height"], old["seeds"][0])]
