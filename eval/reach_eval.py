@@ -165,10 +165,9 @@ def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) 
     finally:
         env.close()
     wall_s = time.perf_counter() - t0
-    other = _other_readings(torch.stack(finals), rm, None) if finals else {}
-    return dict(_summary(values, [seed + k for k in range(trials)], wall_s),
-                bin_values=[float(v) for v in rm.bin_reachability(torch.stack(finals))] if finals else [],
-                ik_values=other.get("ik_values", []))
+    final = torch.stack(finals) if finals else torch.zeros(0, 4, 4, dtype=torch.float64)
+    return _summary(values, [seed + k for k in range(trials)], wall_s,
+                    [float(v) for v in rm.bin_reachability(final)], _other_readings(final, rm, None)["ik_values"])
 
 
 def _summary(values: list[float], seeds: list[int], wall_s: float, bin_values: list[float] | None = None,

@@ -31,6 +31,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import torch
 
@@ -65,6 +66,16 @@ class GORMConfig:
     """Clearance between the body spheres and support boxes."""
     chunk_envs: int = 32
     """Envs built at once (bounds the memory of the build)."""
+    ik_fallback_below: int = 0
+    """A target with fewer than this many feasible proposals also accepts proposals that pass the
+    other filters with an RM reachability of at least ``ik_fallback_threshold`` when IK verifies the
+    target from them (``reach.IKReachCheck``; the ``ik_fallback_checks`` highest first). 0: off (the
+    paper's filters only). The interpolated RM is conservative (the arm reaches 11-56 % of the poses
+    it rates below 0.4), so without it 10-30 % of the box and table targets have no candidate."""
+    ik_fallback_threshold: float = 0.2
+    """Lowest RM reachability a proposal needs to be IK-checked by the fallback."""
+    ik_fallback_checks: int = 32
+    """Proposals IK-checked per target by the fallback."""
 
 
 class GORM:
@@ -175,6 +186,34 @@ class GORM:
         return self.target_pose[:, None] @ local
 
 
+def _with_ik_fallback(ok: torch.Tensor, reach: torch.Tensor, rot_o: torch.Tensor, p_o: torch.Tensor,
+                      config: GORMConfig) -> torch.Tensor:
+    """The proposals ``ok`` (feasible, RM >= the fallback threshold) narrowed to those at the RM
+    threshold, plus, for targets with fewer than ``ik_fallback_below`` of them, the IK-verified
+    ones among their ``ik_fallback_checks`` best. Shape: (E, S) bool."""
+    strict = ok & (reach >= config.reachability_threshold)
+    needy = torch.nonzero(strict.sum(-1) < config.ik_fallback_below).squeeze(1)
+    if needy.numel() == 0:
+        return strict
+    score = torch.where(ok[needy] & ~strict[needy], reach[needy], torch.full_like(reach[needy], -1.0))
+    m = min(config.ik_fallback_checks, score.shape[1])
+    top, cols = torch.topk(score, m, dim=-1)
+    rows = needy[:, None].expand(-1, m)
+    live = top >= 0
+    rows, cols = rows[live], cols[live]
+    if rows.numel():
+        verified = _ik_check()(make_pose(rot_o[rows, cols], p_o[rows, cols]).cpu()).to(ok.device)
+        strict[rows[verified], cols[verified]] = True
+    return strict
+
+
+@lru_cache(maxsize=1)
+def _ik_check():
+    from quadwbg_ms.reach.verify import IKReachCheck, IKReachCheckConfig
+
+    return IKReachCheck(config=IKReachCheckConfig(num_starts=8))
+
+
 def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBoxes | None,
                  config: GORMConfig, gen: torch.Generator | None) -> tuple[torch.Tensor, ...]:
     """Proposals, filters and selection for a chunk of envs (see the module docstring)."""
@@ -206,7 +245,9 @@ def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBox
     # 3. reachability threshold (exact relative pose, interpolated RM)
     reach = torch.zeros(e, s, dtype=dt, device=dev)
     reach[env_i, prop_i] = rm.reachability(make_pose(rot_o[env_i, prop_i], p_o[env_i, prop_i]))
-    ok &= reach >= config.reachability_threshold
+    fallback = config.ik_fallback_below > 0
+    ok &= reach >= (min(config.reachability_threshold, config.ik_fallback_threshold) if fallback
+                    else config.reachability_threshold)
     # 2. environment collision
     if supports is not None and bool(supports.valid.any()):
         env_i, prop_i = ok.nonzero(as_tuple=True)
@@ -214,6 +255,8 @@ def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBox
         sub = SupportBoxes(supports.pose[env_i], supports.half_extents_m[env_i], supports.valid[env_i])
         hit = spheres_hit_boxes(centres_w[:, None], radii, sub, config.support_margin_m)[:, 0]
         ok[env_i[hit], prop_i[hit]] = False
+    if fallback:
+        ok = _with_ik_fallback(ok, reach, rot_o, p_o, config)
     # keep K per env: random among the valid ones, then repeat them to fill the K slots
     num_valid = ok.sum(-1)
     kk = min(k, s)

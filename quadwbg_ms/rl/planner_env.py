@@ -98,6 +98,11 @@ class PlannerEnvConfig:
     top ``gorm.num_candidates`` are chosen."""
     gorm_build_proposals: int = 8192
     """With ``top_reachability``: proposals drawn per target (``GORMConfig.num_proposals``)."""
+    gorm_contact_free: bool = False
+    """With ``top_reachability`` and ``contacts`` on: rank first the feasible proposals at which the
+    body does not touch the support or the object by the contact model (GORM's own check has the
+    trunk and legs only; at 0.75 m 38 % of the side-grasp candidates put the ready arm into the
+    table, where the blocked body cannot go). Targets with none keep the touching ones."""
     twin: TwinConfig = field(default_factory=TwinConfig)
     contacts: ContactBlockingConfig = field(default_factory=ContactBlockingConfig)
     """Blocking of the body at the support and the object (``rl.twin_contacts``)."""
@@ -116,8 +121,9 @@ def _index_supports(s: SupportBoxes, idx: torch.Tensor) -> SupportBoxes:
 
 
 def build_gorm(config: PlannerEnvConfig, target_pose: torch.Tensor, rm: ReachabilityMap, supports: SupportBoxes,
-               generator: torch.Generator, chunk: int = 256) -> GORM:
-    """GORM candidates of targets (E, 4, 4) with ``config.gorm_selection`` (module docstring)."""
+               generator: torch.Generator, chunk: int = 256, obstacles: SupportBoxes | None = None) -> GORM:
+    """GORM candidates of targets (E, 4, 4) with ``config.gorm_selection`` (module docstring); with
+    ``obstacles`` (E, B) and ``config.gorm_contact_free``, contact-free candidates rank first."""
     if config.gorm_selection == "random":
         return GORM.build(target_pose, rm, supports, config.gorm, generator)
     k = config.gorm.num_candidates
@@ -130,13 +136,28 @@ def build_gorm(config: PlannerEnvConfig, target_pose: torch.Tensor, rm: Reachabi
         n = g.num_valid.clamp(min=1)
         # the valid candidates fill slots 0..n-1 (GORM.build repeats them); rank only those
         slot = torch.arange(wide.num_candidates)[None]
-        score = torch.where(slot < n[:, None], g.reachability, torch.full_like(g.reachability, -1.0))
+        usable = slot < n[:, None]
+        if config.gorm_contact_free and obstacles is not None:
+            free = usable & (_touching_candidates(config, g, _index_supports(obstacles, idx)) == 0)
+            usable = torch.where(free.any(1, keepdim=True), free, usable)  # none free: keep the touching ones
+            n = usable.sum(1).clamp(min=1)
+        score = torch.where(usable, g.reachability, torch.full_like(g.reachability, -1.0))
         order = torch.argsort(score, dim=1, descending=True)[:, :k]
         take = torch.gather(order, 1, torch.arange(k)[None].expand(len(idx), k) % n.clamp(max=k)[:, None])
         rows = torch.arange(len(idx))[:, None]
         parts.append((g.target_pose, g.position_m[rows, take], g.quaternion[rows, take], g.reachability[rows, take],
-                      g.num_valid.clamp(max=k)))
+                      torch.where(g.num_valid > 0, n.clamp(max=k), torch.zeros_like(n))))
     return GORM(*(torch.cat(p) for p in zip(*parts)), config.gorm)
+
+
+def _touching_candidates(config: PlannerEnvConfig, gorm: GORM, obstacles: SupportBoxes) -> torch.Tensor:
+    """1 where the body (``config.contacts``' model) at a candidate touches an obstacle of its env. Shape: (E, K)."""
+    world = gorm.candidates_world().to(torch.float32)
+    e, k = world.shape[:2]
+    rep = SupportBoxes(obstacles.pose.repeat_interleave(k, 0), obstacles.half_extents_m.repeat_interleave(k, 0),
+                       obstacles.valid.repeat_interleave(k, 0))
+    contacts = BodyContacts(default_body_spheres(), config.contacts)
+    return contacts.touching(world.reshape(-1, 4, 4), rep).view(e, k).to(gorm.reachability.dtype)
 
 
 def build_pool(config: PlannerEnvConfig, rm: ReachabilityMap, generator: torch.Generator
@@ -146,7 +167,11 @@ def build_pool(config: PlannerEnvConfig, rm: ReachabilityMap, generator: torch.G
     while have < config.pool_size:
         n = config.pool_size - have if not config.require_candidates else max(64, int(1.4 * (config.pool_size - have)))
         sc = sample_scenes(n, generator, config.heights_m, annotation=config.annotation)
-        g = build_gorm(config, sc.target_pose, rm, sc.supports(), generator)
+        obstacles = None
+        if config.gorm_contact_free and config.contacts.enabled:
+            obstacles = obstacle_boxes(sc.supports(), *((sc.object_pose, sc.object_extents_m)
+                                                         if config.contacts.include_object else ()))
+        g = build_gorm(config, sc.target_pose, rm, sc.supports(), generator, obstacles=obstacles)
         keep = torch.arange(n) if not config.require_candidates else torch.nonzero(g.num_valid > 0).squeeze(1)
         keep = keep[: config.pool_size - have]
         scenes.append(PlannerScene(*(getattr(sc, f)[keep] for f in PlannerScene.__dataclass_fields__)))

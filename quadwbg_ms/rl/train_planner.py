@@ -94,6 +94,13 @@ class TrainPlannerConfig:
     -1.0), added to either reward set; 0 = off."""
     body_blocked_weight: float = 0.0
     """Weight of the ``body_blocked`` term (per step the twin blocked the body; e.g. -0.5); 0 = off."""
+    gorm_ik_fallback_below: int = 0
+    """``GORMConfig.ik_fallback_below``: targets with fewer feasible candidates also take proposals
+    that IK verifies (RM >= 0.2), so the box and table targets the RM threshold leaves without any
+    candidate (8-12 %) join the pool; 0 = off (the shipped checkpoints)."""
+    gorm_contact_free: bool = False
+    """``PlannerEnvConfig.gorm_contact_free``: GORM candidates at which the blocked body would touch
+    the support or the object (the ready arm over a table) rank after the free ones."""
     contact_blocking: bool = True
     """Block the twin's body at the support and the object (``rl.twin_contacts``; False: it drives
     through them, as the checkpoints before session 10 were trained)."""
@@ -159,8 +166,9 @@ def run_train(cfg: TrainPlannerConfig, rm: ReachabilityMap | None = None, comman
     rm = rm if rm is not None else load_or_build(RMConfig(), progress=False)
     env_cfg = PlannerEnvConfig(num_envs=cfg.num_envs, reward=cfg.reward, obs=cfg.obs, pool_size=cfg.pool_size,
                                seed=cfg.seed,
-                               gorm_selection=cfg.gorm_selection,
-                               gorm=GORMConfig(num_candidates=cfg.gorm_candidates),
+                               gorm_selection=cfg.gorm_selection, gorm_contact_free=cfg.gorm_contact_free,
+                               gorm=GORMConfig(num_candidates=cfg.gorm_candidates,
+                                               ik_fallback_below=cfg.gorm_ik_fallback_below),
                                gorm_weights=GORMRewardWeights(support_collision=cfg.support_collision_weight,
                                                               body_blocked=cfg.body_blocked_weight),
                                vbc_weights=VBCRewardWeights(support_collision=cfg.support_collision_weight,

@@ -132,3 +132,22 @@ def test_gorm_base_poses_reach_the_target_default_rm():
     assert trials >= 120  # targets with no feasible base pose (e.g. top-down on the 1 m shelf) are skipped
     print(f"IK from GORM base poses: {hits}/{trials} = {hits / trials:.3f}")
     assert hits / trials >= 0.95, f"IK from GORM base poses: {hits}/{trials}"
+
+
+def test_ik_fallback_fills_targets_the_threshold_leaves_empty(coarse_rm):
+    """With a threshold no proposal meets, the paper's filters leave every target without a candidate;
+    the IK fallback gives candidates from which IK reaches the target."""
+    from quadwbg_ms.reach import IKReachCheck
+
+    targets, supports = grasp_targets(8, seed=3)
+    strict = GORMConfig(num_candidates=8, num_proposals=1024, reachability_threshold=1.01)
+    none = GORM.build(targets, coarse_rm, supports, strict, generator=torch.Generator().manual_seed(0))
+    assert int(none.num_valid.sum()) == 0
+    fallback = GORMConfig(num_candidates=8, num_proposals=1024, reachability_threshold=1.01,
+                          ik_fallback_below=2, ik_fallback_threshold=0.2, ik_fallback_checks=16)
+    gorm = GORM.build(targets, coarse_rm, supports, fallback, generator=torch.Generator().manual_seed(0))
+    ok = gorm.num_valid > 0
+    assert int(ok.sum()) >= 6
+    rel = invert_pose(gorm.candidates_world()[ok]) @ targets[ok][:, None]  # target in each candidate's body frame
+    assert bool(IKReachCheck()(rel.reshape(-1, 4, 4).double()).all())
+    assert float(gorm.reachability[ok].min()) >= 0.2 - 1e-6

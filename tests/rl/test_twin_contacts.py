@@ -119,3 +119,24 @@ def test_body_blocked_weight_reaches_the_reward(rm):
     total = sum(weights[k] * v for k, v in parts.items())
     free = sum(weights[k] * v for k, v in parts.items() if k != "body_blocked")
     assert torch.allclose(total - free, -0.5 * blocked.float())
+
+
+def test_contact_free_gorm_candidates_rank_first(rm):
+    """At the 0.75 m table about a third of the top-16 GORM candidates put the ready arm or the body into
+    the table or the cup; with ``gorm_contact_free`` those go after the free ones (none left where any
+    target has a free one)."""
+    from quadwbg_ms.rl.planner_env import _touching_candidates, build_pool
+
+    shares = {}
+    for free in (False, True):
+        cfg = PlannerEnvConfig(pool_size=12, heights_m=(0.75,), gorm_build_candidates=128, gorm_build_proposals=2048,
+                               gorm_contact_free=free)
+        scenes, gorm = build_pool(cfg, rm, torch.Generator().manual_seed(0))
+        obstacles = obstacle_boxes(scenes.supports(), scenes.object_pose, scenes.object_extents_m)
+        touching = _touching_candidates(cfg, gorm, obstacles)
+        shares[free] = float(touching.mean())
+        if free:
+            mixed = (touching > 0).any(1) & (touching == 0).any(1)  # targets with free and touching candidates
+            assert not bool(mixed.any())
+            assert bool((gorm.num_valid > 0).all())
+    assert shares[False] > 0.1 and shares[True] < 0.5 * shares[False]
