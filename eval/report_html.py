@@ -107,6 +107,10 @@ def reach_table(doc: dict) -> tuple[list[str], list[list]]:
         for name, per_h in per_policy.items():
             n = doc["settings"]["trials_twin" if where == "twin" else "trials_maniskill"]
             rows.append([f"{where}: {name} (n={n})"] + [f"{per_h[h]:.1f}" if h in per_h else "–" for h in heights])
+    for where, per_policy in doc.get("ik_reachable_percent", {}).items():  # runs since session 11
+        for name, per_h in per_policy.items():
+            rows.append([f"{where}: {name}, IK-verified share"]
+                        + [f"{per_h[h]:.1f}" if per_h.get(h) is not None else "–" for h in heights])
     for name, vals in PAPER_REACH.items():
         paper = dict(zip(paper_heights, vals))
         rows.append([f"paper: {name}"] + [f"{paper[h]:.1f}" if h in paper else "–" for h in heights])
@@ -226,7 +230,9 @@ def build_report(cfg: ReportConfig) -> Path:
     if found["reach.json"]:
         doc = json.loads(found["reach.json"].read_text())
         add("Reachability after step 150", "Mean RM reachability (%) of the target grasp relative to the body, "
-            "Cup; n = trials per height.", reach_table(doc), command="quadwbg eval reach --trials N --out DIR")
+            "Cup; n = trials per height. IK-verified: share of trials (%) whose target the arm reaches "
+            "(limits, body collision) from the final body pose.", reach_table(doc),
+            command="quadwbg eval reach --trials N --out DIR")
     if found["loco.json"]:
         add("5D locomotion", "Command tracking of the low-level controller.", None,
             found["loco.json"].parent / "loco_traces.png", "quadwbg eval loco --episodes 20 --out DIR")

@@ -23,6 +23,11 @@ def test_reach_eval_twin_only_writes_the_table(tmp_path, capsys):
     assert header == ["policy", "0.00 m", "0.75 m"]
     assert rows[0][0] == "twin: stand_still (n=8)" and rows[0][1] == f"{fig['0.0']:.1f}"
     assert ["paper: gorm", "91.6", "79.4"] in rows and ["paper: masked_depth", "32.7", "37.4"] in rows
+    # the IK-verified share of the same end poses: standing 1.5-3 m away, none is within the arm's reach
+    ik = saved["ik_reachable_percent"]["twin"]["stand_still"]
+    assert ik == {"0.0": 0.0, "0.75": 0.0}
+    assert ["twin: stand_still, IK-verified share", "0.0", "0.0"] in rows
+    assert saved["bin_reachability_percent"]["twin"]["stand_still"]["0.0"] < 5.0
 
 
 def test_latch_statistics_on_a_hand_made_history():
