@@ -69,7 +69,7 @@ from quadwbg_ms.eval.pickup_oracle_base import (  # noqa: F401  (re-exported: th
     _support_boxes,
     oracle_variants,
 )
-from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig
+from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig, planner_config
 from quadwbg_ms.eval.pickup_oracle_log import REASONS, summarise, validate_pickup_args, with_rules  # noqa: F401
 from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
     box_centre_xy,
@@ -113,7 +113,7 @@ class OracleTrialRunner(BasePlacement):
         self.camera_rm = load_or_build(RMConfig(ee_frame=spec.CAMERA_LINK), progress=False)
         self.chain = ArmChain.from_kinematics()
         self.tracker = LookAtTracker.from_rm(self.chain, self.camera_rm)
-        self.planner = GraspPlanner(self.chain)
+        self.planner = GraspPlanner(self.chain, config=planner_config(cfg.lift_m))
         self.perception = Perception()
         self.switch_config = SwitchConfig()
         self._executor_cls, self._switch_cls = GraspExecutor, PhaseSwitch

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from quadwbg_ms.control.manipulation import PlannerConfig
 
 
 @dataclass
@@ -78,6 +82,25 @@ class PickupOracleConfig:
     max_placements: int = 2
     """Bases tried per trial: when the planner finds no feasible detected grasp (before any contact),
     the robot is placed at the next base choice (>= 0.1 m away) and perception starts again."""
+    lift_m: float = 0.4725
+    """Lift of the grasp pose, world up (m; the planner's ``PlannerConfig.lift_m``, 0.42 by default), with
+    its waypoints at the planner's default spacing (5.25 cm: the first eight are the default line, so a
+    grasp lifted 0.42 m before is lifted at least as high). A bowl held by its rim turns 30-36 deg about
+    the pads while it rises and its bottom (the task measures the object's origin) ends 4-5 cm below the
+    lifted TCP: at 0.42 m held floor bowls ended 0.395 m up (median; one at 0.348 m, tuning seed 316), at
+    0.4725 m 0.451 m (tuning seeds 300-319; Bowl 29 of 40 both ways, Cup 37 -> 35, within the spread)."""
     success_rule: str = "grasped"
     """The task's success rule giving ``outcome`` (``tcp_distance`` or ``grasped``, see
     ``quadwbg_ms.tasks.pickup.SUCCESS_RULES``); both are recorded (``outcome_<rule>``)."""
+
+
+def planner_config(lift_m: float) -> PlannerConfig:
+    """The grasp planner's default settings (``PlannerConfig``) with the lift going to ``lift_m``, its waypoints
+    at the default spacing (the default line's waypoints, then more above them)."""
+    from dataclasses import replace
+
+    from quadwbg_ms.control.manipulation import PlannerConfig
+
+    pc = PlannerConfig()
+    spacing = pc.lift_m / pc.lift_waypoints
+    return replace(pc, lift_m=float(lift_m), lift_waypoints=max(1, round(lift_m / spacing)))

@@ -349,3 +349,31 @@ def test_vertical_descent_falls_back_to_the_approach_line(planner):
     assert plain.candidate_failure.tolist() == plan.candidate_failure.tolist()
     off = GraspPlanner(planner.chain, planner.collision, PlannerConfig(vertical_descent_rad=0.0))
     assert off.plan(_ready(), cands, _base(), with_floor(None, 1)).descend_vertically.tolist() == [False]
+
+
+def test_a_lift_hit_above_the_required_height_ends_the_lift_there(planner):
+    """A collision on the lift line up to ``min_lift_m`` rules the grasp out; one above it (a lift longer than the
+    default, e.g. the oracle's ``lift_m``) only ends the lift below it, so the choice is the default line's."""
+    from quadwbg_ms.eval.pickup_oracle import planner_config
+
+    cfg = planner_config(0.4725)
+    g = _grasp([0.6, 0.0, 0.30])[None, None]
+    free = GraspPlanner(planner.chain, planner.collision, cfg).plan(_ready(), g, _base(), with_floor(None, 1))
+    assert float(free.lift_ok_m[0]) == pytest.approx(0.4725)
+
+    class HitAt(GraspPlanner):
+        """Reports a hit at one arm configuration (a waypoint of the free plan's lift)."""
+
+        def __init__(self, q_hit):
+            super().__init__(planner.chain, planner.collision, cfg)
+            self.q_hit = q_hit
+
+        def in_collision(self, q, base_world, supports):
+            return super().in_collision(q, base_world, supports) | ((q - self.q_hit).abs().amax(-1) < 1e-9)
+
+    top = HitAt(free.q_lift[0, -1]).plan(_ready(), g, _base(), with_floor(None, 1))
+    assert top.index.tolist() == [0] and float(top.lift_ok_m[0]) == pytest.approx(0.42)
+    assert torch.equal(top.q_pre, free.q_pre) and torch.equal(top.q_grasp, free.q_grasp)
+    need = int(torch.searchsorted(free.lift_heights_m, torch.tensor(cfg.min_lift_m, dtype=DT)))
+    low = HitAt(free.q_lift[0, need]).plan(_ready(), g, _base(), with_floor(None, 1))
+    assert low.failure.tolist() == [GraspFailure.COLLISION]

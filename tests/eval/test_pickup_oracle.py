@@ -313,3 +313,31 @@ def test_runner_applies_the_lever_rule_only_where_the_top_is_a_ring():
     runner._ring_xy = torch.zeros(2, dtype=DT)
     poses, _, _ = runner._rank(g, torch.eye(4, dtype=DT)[None], centre)
     assert float(poses[0, 1, 3]) == pytest.approx(0.08)
+
+
+def test_oracle_lift_extends_the_default_lift_line():
+    """The oracle's higher lift keeps the planner's waypoint spacing: the default line's waypoints come first
+    (a grasp liftable 0.42 m before still is), then one more; a planned grasp's lift path reaches it."""
+    from quadwbg_ms.control.manipulation import GraspPlanner, PlannerConfig, with_floor
+    from quadwbg_ms.eval.pickup_oracle import planner_config
+    from quadwbg_ms.reach import ArmChain
+    from quadwbg_ms.reach.so3 import make_pose
+    from quadwbg_ms.robot import spec
+
+    default, cfg = PlannerConfig(), planner_config(PickupOracleConfig().lift_m)
+    assert cfg.lift_m > default.lift_m + 0.04  # bowls held by the rim hang 4-5 cm below the lifted TCP
+    heights = torch.linspace(0.0, cfg.lift_m, cfg.lift_waypoints + 1)[1:]
+    old = torch.linspace(0.0, default.lift_m, default.lift_waypoints + 1)[1:]
+    assert torch.allclose(heights[: len(old)], old, atol=1e-6)
+    assert planner_config(default.lift_m) == default
+    planner = GraspPlanner(ArmChain.from_kinematics(), config=cfg)
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    base = torch.eye(4, dtype=DT)[None].clone()
+    base[:, 2, 3] = 0.54
+    grasp = make_pose(down, torch.tensor([0.6, 0.0, 0.30], dtype=DT))[None, None]
+    plan = planner.plan(torch.as_tensor(spec.ARM_READY_QPOS, dtype=DT)[None], grasp, base, with_floor(None, 1))
+    assert int(plan.index[0]) == 0
+    assert float(plan.lift_ok_m[0]) == pytest.approx(cfg.lift_m)
+    tcp = base[0] @ planner.chain.fk(plan.q_lift[:, -1])[0]
+    assert float(tcp[2, 3] - grasp[0, 0, 2, 3]) == pytest.approx(cfg.lift_m, abs=6e-3)
+

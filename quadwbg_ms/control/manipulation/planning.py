@@ -106,7 +106,9 @@ class PlannerConfig:
     far rim and knocked the cup over. 0 = always along the approach."""
     check_lift: bool = True
     """Also collision-check the solved waypoints of the lift line (the executor checks every command it
-    sends and stops on a hit: a lift through the body model had stopped held bowls)."""
+    sends and stops on a hit: a lift through the body model had stopped held bowls): a hit up to
+    ``min_lift_m`` rules the candidate out, one above it ends the lift below it (``GraspPlan.lift_ok_m``; with
+    the default 8 waypoints over 0.42 m the first waypoint at or above ``min_lift_m`` is the last one)."""
 
 
 @dataclass
@@ -309,14 +311,17 @@ class GraspPlanner:
         if ei.numel():
             q_line, ok_a = self._follow_line(line[ei, ki], q_pre[ei, ki, si])
             q_l, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1], c.lift_ik)  # upright, else tilted
-            q_lift_all[ei, ki, si], lift_ok_all[ei, ki, si] = q_l, ok_l
             need = int(torch.searchsorted(lift_h, torch.tensor(c.min_lift_m, dtype=dt)).clamp(max=len(lift_h) - 1))
-            ok_l_all = ok_l
-            ok_a, ok_l = ok_a[:, -1], ok_l[:, need]
+            solved_to_need = ok_l[:, need]
             hit = self.in_collision(q_line, base_world[ei], _rows(supports, ei)).any(-1)
-            # the lift the executor will follow (every solved waypoint; its commands are checked too)
+            # the lift the executor will follow (every solved waypoint; its commands are checked too): a hit up to
+            # the required height rules the candidate out; above it the lift ends below the first hit
             if c.check_lift:
-                hit |= (self.in_collision(q_l, base_world[ei], _rows(supports, ei)) & ok_l_all).any(-1)
+                lift_hit = self.in_collision(q_l, base_world[ei], _rows(supports, ei)) & ok_l
+                hit |= lift_hit[:, :need + 1].any(-1)
+                ok_l = ok_l & (lift_hit.cumsum(-1) == 0)
+            q_lift_all[ei, ki, si], lift_ok_all[ei, ki, si] = q_l, ok_l
+            ok_a, ok_l = ok_a[:, -1], solved_to_need
             path = q_now[ei, None] + (q_pre[ei, ki, si] - q_now[ei])[:, None] * torch.linspace(
                 0, 1, c.path_samples, dtype=dt)[:, None]  # (M, P, 6)
             hit |= self.in_collision(path, base_world[ei], _rows(supports, ei)).any(-1)
