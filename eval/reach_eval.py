@@ -101,16 +101,26 @@ def twin_reachability(policy, height_m: float, trials: int, seed: int, rm,
                 share_above_threshold=float((reach >= REACH_THRESHOLD).float().mean()),
                 share_with_gorm_candidates=feasible, mean_by_step=by_step,
                 latch=latch_statistics(torch.stack(history + [reach])),
-                **_other_readings(final, rm, ik_check))
+                **_readings_summary(*_other_readings(final, rm, ik_check)))
 
 
-def _other_readings(target_in_body: torch.Tensor, rm, ik_check: IKReachCheck | None) -> dict:
-    """The final target poses read two more ways: the RM bin holding them (no interpolation) and the
-    IK check (does the arm reach the pose, within limits and free of the body). Shape: (N, 4, 4)."""
+def _other_readings(target_in_body: torch.Tensor, rm, ik_check: IKReachCheck | None
+                    ) -> tuple[list[float], list[int]]:
+    """The final target poses read two more ways: the RM bin holding each (no interpolation) and the
+    IK check (1 where the arm reaches the pose, within limits and free of the body). Shape: (N, 4, 4)."""
     ik_check = ik_check if ik_check is not None else IKReachCheck()
-    ok = ik_check(target_in_body.double())
-    return dict(bin_mean=float(rm.bin_reachability(target_in_body).mean()), ik_share=float(ok.float().mean()),
-                ik_values=[int(v) for v in ok])
+    return ([float(v) for v in rm.bin_reachability(target_in_body)],
+            [int(v) for v in ik_check(target_in_body.double())])
+
+
+def _readings_summary(bin_values: list[float] | None, ik_values: list[int] | None) -> dict:
+    """Means and per-trial values of the bin and IK readings (empty where a reading is missing)."""
+    out = {}
+    if bin_values:
+        out.update(bin_mean=sum(bin_values) / len(bin_values), bin_values=bin_values)
+    if ik_values:
+        out.update(ik_share=sum(ik_values) / len(ik_values), ik_values=ik_values)
+    return out
 
 
 def latch_statistics(history: torch.Tensor, thresholds: tuple[float, ...] = LATCH_THRESHOLDS) -> dict:
@@ -166,21 +176,15 @@ def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) 
         env.close()
     wall_s = time.perf_counter() - t0
     final = torch.stack(finals) if finals else torch.zeros(0, 4, 4, dtype=torch.float64)
-    return _summary(values, [seed + k for k in range(trials)], wall_s,
-                    [float(v) for v in rm.bin_reachability(final)], _other_readings(final, rm, None)["ik_values"])
+    return _summary(values, [seed + k for k in range(trials)], wall_s, *_other_readings(final, rm, None))
 
 
 def _summary(values: list[float], seeds: list[int], wall_s: float, bin_values: list[float] | None = None,
              ik_values: list[int] | None = None) -> dict:
     t = torch.tensor(values)
-    out = dict(mean=float(t.mean()), std=float(t.std()) if len(values) > 1 else 0.0, trials=len(values),
-               share_above_threshold=float((t >= REACH_THRESHOLD).float().mean()), seeds=seeds, values=values,
-               wall_s_per_episode=round(wall_s / max(len(values), 1), 1))
-    if bin_values:
-        out.update(bin_mean=sum(bin_values) / len(bin_values), bin_values=bin_values)
-    if ik_values:
-        out.update(ik_share=sum(ik_values) / len(ik_values), ik_values=ik_values)
-    return out
+    return dict(mean=float(t.mean()), std=float(t.std()) if len(values) > 1 else 0.0, trials=len(values),
+                share_above_threshold=float((t >= REACH_THRESHOLD).float().mean()), seeds=seeds, values=values,
+                wall_s_per_episode=round(wall_s / max(len(values), 1), 1), **_readings_summary(bin_values, ik_values))
 
 
 MANISKILL_SHARD_TRIALS = 25

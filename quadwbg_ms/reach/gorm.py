@@ -76,6 +76,8 @@ class GORMConfig:
     """Lowest RM reachability a proposal needs to be IK-checked by the fallback."""
     ik_fallback_checks: int = 32
     """Proposals IK-checked per target by the fallback."""
+    ik_fallback_starts: int = 8
+    """IK starts per checked proposal (``IKReachCheckConfig.num_starts``)."""
 
 
 class GORM:
@@ -202,16 +204,18 @@ def _with_ik_fallback(ok: torch.Tensor, reach: torch.Tensor, rot_o: torch.Tensor
     live = top >= 0
     rows, cols = rows[live], cols[live]
     if rows.numel():
-        verified = _ik_check()(make_pose(rot_o[rows, cols], p_o[rows, cols]).cpu()).to(ok.device)
+        verified = _ik_check(config.ik_fallback_starts)(make_pose(rot_o[rows, cols], p_o[rows, cols]).cpu())
+        verified = verified.to(ok.device)
         strict[rows[verified], cols[verified]] = True
     return strict
 
 
-@lru_cache(maxsize=1)
-def _ik_check():
+@lru_cache(maxsize=2)
+def _ik_check(num_starts: int):
+    """One IK check per start count (building the chain and the collision model takes ~1 s)."""
     from quadwbg_ms.reach.verify import IKReachCheck, IKReachCheckConfig
 
-    return IKReachCheck(config=IKReachCheckConfig(num_starts=8))
+    return IKReachCheck(config=IKReachCheckConfig(num_starts=num_starts))
 
 
 def _build_chunk(target: torch.Tensor, rm: ReachabilityMap, supports: SupportBoxes | None,

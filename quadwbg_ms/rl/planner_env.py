@@ -150,6 +150,12 @@ def build_gorm(config: PlannerEnvConfig, target_pose: torch.Tensor, rm: Reachabi
     return GORM(*(torch.cat(p) for p in zip(*parts)), config.gorm)
 
 
+def _obstacles(contacts: ContactBlockingConfig, supports: SupportBoxes, object_pose: torch.Tensor,
+               object_extents_m: torch.Tensor) -> SupportBoxes:
+    """The boxes the body is blocked at: the supports, plus the object's box where ``contacts`` counts it."""
+    return obstacle_boxes(supports, *((object_pose, object_extents_m) if contacts.include_object else ()))
+
+
 def _touching_candidates(config: PlannerEnvConfig, gorm: GORM, obstacles: SupportBoxes) -> torch.Tensor:
     """1 where the body (``config.contacts``' model) at a candidate touches an obstacle of its env. Shape: (E, K)."""
     world = gorm.candidates_world().to(torch.float32)
@@ -169,8 +175,7 @@ def build_pool(config: PlannerEnvConfig, rm: ReachabilityMap, generator: torch.G
         sc = sample_scenes(n, generator, config.heights_m, annotation=config.annotation)
         obstacles = None
         if config.gorm_contact_free and config.contacts.enabled:
-            obstacles = obstacle_boxes(sc.supports(), *((sc.object_pose, sc.object_extents_m)
-                                                         if config.contacts.include_object else ()))
+            obstacles = _obstacles(config.contacts, sc.supports(), sc.object_pose, sc.object_extents_m)
         g = build_gorm(config, sc.target_pose, rm, sc.supports(), generator, obstacles=obstacles)
         keep = torch.arange(n) if not config.require_candidates else torch.nonzero(g.num_valid > 0).squeeze(1)
         keep = keep[: config.pool_size - have]
@@ -336,9 +341,8 @@ class PlannerTwinEnv:
     def touching(self) -> torch.Tensor:
         """Whether the body (with the arm at its ready pose) touches the support or the object. Shape: (E,) bool."""
         idx = self.pool_idx
-        obstacles = obstacle_boxes(_index_supports(self.pool_supports, idx), *(
-            (self.pool.object_pose[idx], self.pool.object_extents_m[idx]) if self.config.contacts.include_object
-            else ()))
+        obstacles = _obstacles(self.config.contacts, _index_supports(self.pool_supports, idx),
+                               self.pool.object_pose[idx], self.pool.object_extents_m[idx])
         return self.contacts.touching(self.twin.base_pose(), obstacles)
 
     def support_contact(self, base: torch.Tensor | None = None) -> torch.Tensor:
