@@ -32,6 +32,7 @@ from .registration import registration_maps
 from .silhouette import (
     SilhouetteConfig,
     inside_silhouette_solid,
+    looks_opaque,
     looks_see_through,
     silhouette_height,
     solid_from_profile,
@@ -362,7 +363,8 @@ class Perception:
                 obj = drop_detached(obj)
             scene = backproject_depth(depth, frame.K_ir, self._scene_region(mask, obj, frame.K_ir, depth))
             if fallback:
-                obj = self._see_through(obj, scene, mask, frame.K_ir, -down)
+                valid_share = float(np.mean(depth[mask] > 0)) if mask.any() else 0.0
+                obj = self._see_through(obj, scene, mask, frame.K_ir, -down, valid_share)
             if len(obj) < c.min_cloud_points:
                 raise EmptyCloudError(f"only {len(obj)} target points (need {c.min_cloud_points}); "
                                       "the target may be transparent, specular or too close")
@@ -379,14 +381,16 @@ class Perception:
         return mask, grasps
 
     def _see_through(self, obj: np.ndarray, scene: np.ndarray, mask: np.ndarray, K: np.ndarray,
-                     up: np.ndarray) -> np.ndarray:
+                     up: np.ndarray, valid_share: float = 0.0) -> np.ndarray:
         """The target cloud without the support seen through the target (see
         :mod:`~quadwbg_ms.perception.silhouette`): the silhouette solid when the cloud is (almost)
         all support, the cloud without its points on the support when they are most of it (a
-        partly see-through target), else ``obj`` unchanged."""
+        partly see-through target), else ``obj`` unchanged; unchanged too when the target looks
+        opaque (``valid_share``: the share of the mask's pixels with raw stereo depth, see
+        :func:`~quadwbg_ms.perception.silhouette.looks_opaque`)."""
         sc = self.config.silhouette
         h_support = support_height(scene, up)
-        if h_support is None:
+        if h_support is None or looks_opaque(obj, valid_share, up, h_support, sc):
             return obj
         profile = silhouette_height(mask, K, up, h_support, sc)
         if profile is not None and looks_see_through(obj, profile["top"], up, h_support, sc):

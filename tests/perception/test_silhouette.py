@@ -7,6 +7,7 @@ import pytest
 from quadwbg_ms.perception import AntipodalGraspDetector, d415_intrinsics
 from quadwbg_ms.perception.silhouette import (
     inside_silhouette_solid,
+    looks_opaque,
     looks_see_through,
     silhouette_height,
     silhouette_solid,
@@ -99,3 +100,34 @@ def test_pipeline_grasps_a_see_through_sphere_from_its_silhouette(transparent_vi
     surface = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], 1)  # ideal, scoring only
     assert np.linalg.norm(grasps.translations[0] - surface.mean(axis=0)) < 0.04
     assert grasps.translations[0, 2] > np.quantile(surface[:, 2], 0.1), "behind the visible front, not on the table"
+
+
+def _bowl_cloud(R_wc, eye, raised_share: float) -> np.ndarray:
+    """Stereo cloud of an opaque bowl seen from above, camera frame: its inside floor 5 mm above
+    the support and its wall rising to 5 cm, ``raised_share`` of the points 2 cm or more up."""
+    rng = np.random.default_rng(0)
+    n = 2000
+    n_wall = int(round(raised_share * n))
+    r = 0.06 * np.sqrt(rng.uniform(size=n - n_wall))
+    a = rng.uniform(0, 2 * np.pi, n)
+    floor = np.stack([r * np.cos(a[n_wall:]), r * np.sin(a[n_wall:]), np.full(n - n_wall, 0.005)], 1)
+    h = rng.uniform(0.02, 0.05, n_wall)
+    wall = np.stack([(0.06 + h) * np.cos(a[:n_wall]), (0.06 + h) * np.sin(a[:n_wall]), h], 1)
+    return (np.concatenate([floor, wall]) - eye) @ R_wc
+
+
+def test_an_opaque_bowl_seen_from_above_is_not_see_through():
+    """Two thirds of a bowl's stereo points lie on its inside floor, within the support band, and
+    its cloud is far lower than its silhouette: the see-through test fires on it (the oracle
+    pick-up grasped a dome above the rim). Stereo matched most of its mask and a quarter of its
+    points stand on the wall: it looks opaque. A glass's mask keeps little stereo depth."""
+    K, mask, up, scene, eye, R_wc = _view(50.0)
+    h_support = support_height(scene, up)
+    prof = silhouette_height(mask, K, up, h_support)
+    bowl = _bowl_cloud(R_wc, eye, raised_share=0.25)
+    assert looks_see_through(bowl, prof["top"], up, h_support)
+    assert looks_opaque(bowl, 0.9, up, h_support)
+    assert not looks_opaque(bowl, 0.4, up, h_support), "most of the mask without depth: a glass"
+    assert not looks_opaque(_bowl_cloud(R_wc, eye, raised_share=0.05), 0.9, up, h_support), "nothing raised"
+    assert not looks_opaque(scene[:200], 0.9, up, h_support), "the support seen through a glass"
+    assert not looks_opaque(np.zeros((0, 3)), 1.0, up, h_support)
