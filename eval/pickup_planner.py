@@ -66,8 +66,6 @@ class PickupPlannerConfig(PickupOracleConfig):
 
     high_level_steps: int = 150
     """Episode length in high-level steps (8 env steps each), the paper's 150."""
-    lift_m: float = 0.42
-    """The grasp planner's lift (m): the oracle's higher 0.4725 m (session 11) is not measured here yet."""
     detect_within_m: float = 1.6
     """Run the grasp detector once the tracked target is this close to the camera (m)."""
     frames_per_high_level_step: int = 2
