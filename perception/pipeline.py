@@ -31,6 +31,7 @@ from .protocols import Segmenter, Tracker
 from .registration import registration_maps
 from .silhouette import (
     SilhouetteConfig,
+    height_above_support,
     inside_silhouette_solid,
     looks_opaque,
     looks_see_through,
@@ -399,7 +400,7 @@ class Perception:
                 logger.info("the target looks see-through: grasping its silhouette solid (%d points)", len(solid))
                 self.last_see_through = True
                 return solid
-        on_support = obj @ (up / np.linalg.norm(up)) - h_support < sc.support_band_m
+        on_support = height_above_support(obj, up, h_support) < sc.support_band_m
         if len(obj) == 0 or on_support.mean() < sc.min_on_support:
             return obj
         rest = obj[~on_support]

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SilhouetteConfig", "support_height", "looks_opaque", "looks_see_through", "silhouette_height", "silhouette_solid",
-           "inside_silhouette_solid", "solid_from_profile"]
+__all__ = ["SilhouetteConfig", "support_height", "height_above_support", "looks_opaque", "looks_see_through",
+           "silhouette_height", "silhouette_solid", "inside_silhouette_solid", "solid_from_profile"]
 
 
 @dataclass(frozen=True)
@@ -80,6 +80,11 @@ def support_height(scene_points: np.ndarray, up: np.ndarray) -> float | None:
     if scene_points is None or len(scene_points) < 20:
         return None
     return float(np.median(np.asarray(scene_points) @ up))
+
+
+def height_above_support(points: np.ndarray, up: np.ndarray, h_support: float) -> np.ndarray:
+    """Height of each point above the support (along ``up``, normalised here). Shape: (N, 3), (3,) -> (N,)."""
+    return np.asarray(points) @ (np.asarray(up, float) / np.linalg.norm(up)) - h_support
 
 
 def _frame(K: np.ndarray, mask: np.ndarray, up: np.ndarray):
@@ -217,7 +222,7 @@ def looks_opaque(object_points: np.ndarray, valid_share: float, up: np.ndarray, 
     c = config or SilhouetteConfig()
     if len(object_points) == 0 or valid_share < c.opaque_min_valid:
         return False
-    h = object_points @ (np.asarray(up, float) / np.linalg.norm(up)) - h_support
+    h = height_above_support(object_points, up, h_support)
     return float(np.mean(h >= c.opaque_raised_m)) >= c.opaque_min_raised
 
 
@@ -229,6 +234,6 @@ def looks_see_through(object_points: np.ndarray, silhouette_top_m: float, up: np
     c = config or SilhouetteConfig()
     if len(object_points) == 0:
         return True
-    h = object_points @ (np.asarray(up, float) / np.linalg.norm(up)) - h_support
+    h = height_above_support(object_points, up, h_support)
     on_support = float(np.mean(h < c.support_band_m))
     return on_support >= c.min_on_support and float(np.quantile(h, 0.9)) < c.max_height_ratio * silhouette_top_m
