@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["FacePlaneConfig", "fit_face_planes", "face_normal", "fill_from_face_planes"]
+__all__ = ["FacePlaneConfig", "fit_face_planes", "face_normal", "fill_from_face_planes", "far_top_edge_points",
+           "TopEdgeConfig"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,31 @@ class FacePlaneConfig:
     """Half-angle of that cone."""
     seed: int = 0
     """RANSAC random seed (the result is deterministic)."""
+
+
+@dataclass(frozen=True)
+class TopEdgeConfig:
+    """Parameters of :func:`far_top_edge_points`."""
+
+    top_quantile: float = 0.1
+    """The top's height is the one this share of the target's points exceed (stereo leaves a
+    lip of points along the camera rays above a box's near edge)..."""
+    top_band_m: float = 0.01
+    """... and the plane's height the median of the points within this of it."""
+    flat_band_m: float = 0.006
+    """A point within this of the plane lies on the flat top..."""
+    min_top_share: float = 0.3
+    """... at least this share of the cloud must..."""
+    min_top_ratio: float = 2.0
+    """... and this many times as many as in the band as wide under it: a box's top is a spike
+    in the cloud's heights over its side faces, a ball (whose area is the same for every band
+    of height) or a lying drill's body has none."""
+    far_cone_deg: float = 60.0
+    """Half-angle, in the image, about the direction in which the plane recedes."""
+    inset_px: float = 1.0
+    """The rays pass this far inside the outline pixels' centres, along the outline's normal (a
+    tracked or annotated mask runs up to a pixel wide of the edge: a box looked 2-3 mm wider,
+    too wide for the opening with the detector's margins)."""
 
 
 def _solve(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray | None:
@@ -173,26 +199,13 @@ def fill_from_face_planes(kept: np.ndarray, filled: np.ndarray, mask: np.ndarray
     if not holes.any() or not valid.any():
         return filled
     vs, us = np.nonzero(valid)
-    faces = fit_face_planes(us, vs, kept[vs, us], c)
+    faces, label, level = _faces_and_levels(kept, vs, us, c, K, up)
     if not faces:
         return filled
-    z = kept[vs, us]
-    resid = np.stack([np.abs(_plane_depth(f, us, vs) - z) for f in faces])  # (F, N)
-    label = np.where(np.nanmin(resid, axis=0) < c.member_m, np.nanargmin(resid, axis=0), -1)
     d_any = ndimage.distance_transform_edt(~valid)
     hv, hu = np.nonzero(holes)
     best_d = np.full(len(hv), np.inf)
     best_z = np.full(len(hv), np.nan)
-    if up is not None and K is not None:
-        up = np.asarray(up, float) / np.linalg.norm(up)
-        rays = np.stack([(us - K[0, 2]) / K[0, 0], (vs - K[1, 2]) / K[1, 1], np.ones(len(us))], axis=1)
-        height = (rays @ up) * z
-        top = float(np.percentile(height, 98))
-        level = [abs(float(face_normal(f, K) @ up)) >= np.cos(np.deg2rad(c.max_tilt_deg))
-                 and np.any(label == i) and float(np.median(height[label == i])) >= top - c.top_margin_m
-                 for i, f in enumerate(faces)]
-    else:
-        level = [True] * len(faces)
     for f, coef in enumerate(faces):
         if not level[f]:
             continue
@@ -207,13 +220,94 @@ def fill_from_face_planes(kept: np.ndarray, filled: np.ndarray, mask: np.ndarray
         ok = (df <= c.max_fill_px) & (df <= d_any[hv, hu] + c.slack_px) & (df < best_d) & np.isfinite(zf)
         ok &= np.abs(zf - z_near) <= c.max_step_m
         if c.far_only:  # the hole lies, seen from its nearest face pixel, where the plane recedes
-            grad = -np.asarray(coef[1:3], float)  # d(1/z) < 0 along the gradient of z
             step = np.stack([hu - iu[hv, hu], hv - iv[hv, hu]], axis=1).astype(np.float64)
-            cos = step @ grad / np.maximum(np.linalg.norm(step, axis=1) * np.linalg.norm(grad), 1e-12)
-            ok &= cos >= np.cos(np.deg2rad(c.far_cone_deg))
+            ok &= _receding(coef, step, c.far_cone_deg)
         best_d = np.where(ok, df, best_d)
         best_z = np.where(ok, zf, best_z)
     out = np.array(filled, copy=True)
     put = np.isfinite(best_z)
     out[hv[put], hu[put]] = best_z[put]
     return out
+
+
+def _faces_and_levels(kept: np.ndarray, vs: np.ndarray, us: np.ndarray, c: FacePlaneConfig,
+                      K: np.ndarray | None, up: np.ndarray | None
+                      ) -> tuple[list[np.ndarray], np.ndarray, list[bool]]:
+    """The faces of the valid pixels ``(vs, us)`` of ``kept``, each valid pixel's face (-1: none)
+    and which faces may fill: all, or with ``up`` and ``K`` the level faces at the target's top."""
+    faces = fit_face_planes(us, vs, kept[vs, us], c)
+    if not faces:
+        return [], np.full(len(vs), -1), []
+    z = kept[vs, us]
+    resid = np.stack([np.abs(_plane_depth(f, us, vs) - z) for f in faces])  # (F, N)
+    label = np.where(np.nanmin(resid, axis=0) < c.member_m, np.nanargmin(resid, axis=0), -1)
+    if up is None or K is None:
+        return faces, label, [True] * len(faces)
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    rays = np.stack([(us - K[0, 2]) / K[0, 0], (vs - K[1, 2]) / K[1, 1], np.ones(len(us))], axis=1)
+    height = (rays @ up) * z
+    top = float(np.percentile(height, 98))
+    level = [abs(float(face_normal(f, K) @ up)) >= np.cos(np.deg2rad(c.max_tilt_deg))
+             and np.any(label == i) and float(np.median(height[label == i])) >= top - c.top_margin_m
+             for i, f in enumerate(faces)]
+    return faces, label, level
+
+
+def _receding(coef: np.ndarray, step: np.ndarray, cone_deg: float) -> np.ndarray:
+    """Whether image steps (Shape: (N, 2), du dv) point within ``cone_deg`` of the direction in
+    which the plane ``coef`` recedes from the camera. Shape: (N,), bool"""
+    grad = -np.asarray(coef[1:3], float)  # d(1/z) < 0 along the gradient of z
+    cos = step @ grad / np.maximum(np.linalg.norm(step, axis=1) * np.linalg.norm(grad), 1e-12)
+    return cos >= np.cos(np.deg2rad(cone_deg))
+
+
+def far_top_edge_points(obj: np.ndarray, mask: np.ndarray, K: np.ndarray, up: np.ndarray,
+                        config: TopEdgeConfig | None = None) -> np.ndarray:
+    """Points on the far edge of the target's level top face, from its silhouette.
+
+    Seen from above at an angle, a box's far top edge is part of the target's outline: the
+    mask's far boundary pixels see it, while stereo loses or shortens the face's far band, so a
+    top-down grasp across the box came out centred off towards the camera. With gravity known
+    the top face is the level plane at the top's height (the median height of the cloud's
+    points in the band under its ``top_quantile`` height; :func:`fit_face_planes` finds no
+    level plane in the noisy stereo depth of a small top). The rays of the mask's outline
+    pixels whose outward normal points within ``far_cone_deg`` of where that plane recedes
+    from the camera are intersected with it; nothing is added unless the cloud has a flat top
+    (``min_top_share`` and ``min_top_ratio`` of :class:`TopEdgeConfig`; not a ball's cap).
+
+    Args:
+        obj: The target cloud, camera frame. Shape: (N, 3).
+        mask: Target mask (not eroded: its outline). Shape: (H, W), bool.
+        K: Intrinsics. Shape: (3, 3).
+        up: Against gravity, camera frame. Shape: (3,).
+
+    Returns:
+        The edge points in the camera frame, none without a flat top. Shape: (M, 3).
+    """
+    c = config or TopEdgeConfig()
+    none = np.zeros((0, 3))
+    if len(obj) == 0 or not mask.any():
+        return none
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    height = obj @ up  # relative to the camera
+    top = float(np.quantile(height, 1.0 - c.top_quantile))
+    band = height[(height >= top - c.top_band_m) & (height <= top + c.top_band_m)]
+    h = float(np.median(band))
+    on_top = np.abs(height - h) <= c.flat_band_m
+    below = (height < h - c.flat_band_m) & (height >= h - 3 * c.flat_band_m)  # a band as wide under it
+    if on_top.mean() < c.min_top_share or on_top.sum() < c.min_top_ratio * below.sum() or h >= 0:
+        return none
+    # the level plane up . p = h as 1 / z = a + b u + c v
+    coef = np.array([up[2] - up[0] * K[0, 2] / K[0, 0] - up[1] * K[1, 2] / K[1, 1],
+                     up[0] / K[0, 0], up[1] / K[1, 1]]) / h
+    outline = mask & ~ndimage.binary_erosion(mask)
+    bv, bu = np.nonzero(outline)
+    smooth = ndimage.gaussian_filter(mask.astype(np.float64), 1.5)
+    outward = -np.stack([ndimage.sobel(smooth, axis=1)[bv, bu], ndimage.sobel(smooth, axis=0)[bv, bu]], axis=1)
+    ok = _receding(coef, outward, c.far_cone_deg)
+    inward = -outward[ok] / np.maximum(np.linalg.norm(outward[ok], axis=1, keepdims=True), 1e-12)
+    u, v = bu[ok] + c.inset_px * inward[:, 0], bv[ok] + c.inset_px * inward[:, 1]
+    z = _plane_depth(coef, u, v)
+    good = np.isfinite(z)
+    u, v, z = u[good], v[good], z[good]
+    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)

@@ -22,7 +22,7 @@ import numpy as np
 from .annotation import Annotation, AnnotationSegmenter
 from .camera import backproject_depth
 from .errors import EmptyCloudError, EmptyMaskError, NotInitialisedError, TargetOutOfViewError
-from .face_planes import FacePlaneConfig
+from .face_planes import FacePlaneConfig, TopEdgeConfig, far_top_edge_points
 from .frame import Frame
 from .grasp_detector import AntipodalGraspDetector, GraspDetectorConfig
 from .grasp_group import GraspGroup
@@ -83,6 +83,13 @@ class PerceptionConfig:
     over each whole face (:func:`~quadwbg_ms.perception.face_planes.fill_from_face_planes`)."""
     face_planes: FacePlaneConfig = field(default_factory=FacePlaneConfig)
     """Face detection and fill for ``fill_from_faces``."""
+    far_top_edge: bool = True
+    """With gravity known: add to the target cloud the far edge of its level top face, where
+    the mask's outline meets the face's plane
+    (:func:`~quadwbg_ms.perception.face_planes.far_top_edge_points`): stereo shortens a box's
+    top towards the camera and a top-down grasp came out centred off towards it."""
+    top_edge: TopEdgeConfig = field(default_factory=TopEdgeConfig)
+    """Parameters of ``far_top_edge``."""
     scene_margin_m: float = 0.15
     """Scene points are gathered in the image region this far around the target."""
     see_through_fallback: bool = True
@@ -362,6 +369,9 @@ class Perception:
                 obj = np.zeros((0, 3))  # a transparent target may have (almost) no depth of its own
             if c.complete_target_depth and stereo:
                 obj = drop_detached(obj)
+            if c.far_top_edge and down is not None and len(obj):
+                edge = far_top_edge_points(obj, mask, frame.K_ir, -down, c.top_edge)
+                obj = np.concatenate([obj, edge]) if len(edge) else obj
             scene = backproject_depth(depth, frame.K_ir, self._scene_region(mask, obj, frame.K_ir, depth))
             if fallback:
                 valid_share = float(np.mean(depth[mask] > 0)) if mask.any() else 0.0

@@ -2,7 +2,12 @@
 
 import numpy as np
 
-from quadwbg_ms.perception.face_planes import FacePlaneConfig, fill_from_face_planes, fit_face_planes
+from quadwbg_ms.perception.face_planes import (
+    FacePlaneConfig,
+    far_top_edge_points,
+    fill_from_face_planes,
+    fit_face_planes,
+)
 from quadwbg_ms.perception.pointcloud import complete_depth_in_mask
 
 
@@ -127,3 +132,72 @@ def test_pipeline_face_fill_on_a_rendered_box(rig, front_pose):
     assert len(new) > 0
     assert np.all(np.abs(new[:, 0]) < 0.04) and np.all(np.abs(new[:, 1]) < 0.06), "new points stay on the box"
     assert np.all(np.abs(new[:, 2] - 0.08) < 0.01), "on its top face"
+
+
+def _far_edge_in_world(view, obj_world: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """far_top_edge_points on a rendered view, in and out of the world frame."""
+    T = view.frame.T_base_from_cam
+    obj = (obj_world - T[:3, 3]) @ T[:3, :3]
+    up = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    edge = far_top_edge_points(obj, mask, view.frame.K_ir, up)
+    return edge @ T[:3, :3].T + T[:3, 3]
+
+
+def _visible_cloud(view, mask: np.ndarray) -> np.ndarray:
+    from quadwbg_ms.perception.camera import backproject_depth
+
+    T = view.frame.T_base_from_cam
+    pts = backproject_depth(view.depth_gt_m, view.frame.K_ir, mask & (view.depth_gt_m > 0))
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def _gap_to_far_outline(points: np.ndarray) -> np.ndarray:
+    """How far points lie from the far and lateral edges of the box's top (|x| <= 30, y <= 50 mm),
+    inf outside it or nearer the near edge (y = -50 mm) than those. Shape: (N, 3) -> (N,)"""
+    x, y = points[:, 0], points[:, 1]
+    inside = (np.abs(x) <= 0.033) & (y <= 0.053) & (y >= -0.05)  # a pixel is ~2 mm there
+    gap = np.minimum(0.05 - y, 0.03 - np.abs(x))
+    return np.where(inside & (gap < y + 0.05), np.abs(gap), np.inf)
+
+
+def test_far_top_edge_lies_on_the_box_top_s_far_edge(rig, front_pose):
+    from quadwbg_ms.perception.synthetic_render import render_view
+    from quadwbg_ms.perception.synthetic_trajectory import TARGET_ID, tabletop_scene
+
+    view = render_view(tabletop_scene("box"), rig, front_pose, seed=0)  # box 60 x 100 x 80 mm, seen from -y
+    mask = view.seg_gt == TARGET_ID
+    edge = _far_edge_in_world(view, _visible_cloud(view, mask), mask)
+    assert len(edge) >= 10, "the far top edge is found"
+    np.testing.assert_allclose(edge[:, 2], 0.08, atol=0.002)  # on the top face's plane
+    assert np.all(_gap_to_far_outline(edge) < 0.006), "on the top's far outline, up to a pixel inside it"
+    far = edge[:, 1] - 0.05  # the far top edge is y = +50 mm
+    assert np.mean(np.abs(far) < 0.006) > 0.7 and np.ptp(edge[np.abs(far) < 0.006, 0]) > 0.04, "most of it"
+
+
+def test_far_top_edge_needs_a_flat_top(rig, front_pose):
+    from quadwbg_ms.perception.synthetic_render import render_view
+    from quadwbg_ms.perception.synthetic_trajectory import TARGET_ID, tabletop_scene
+
+    view = render_view(tabletop_scene("sphere"), rig, front_pose, seed=0)
+    mask = view.seg_gt == TARGET_ID
+    assert len(_far_edge_in_world(view, _visible_cloud(view, mask), mask)) == 0, "a ball has no top face"
+    assert far_top_edge_points(np.zeros((0, 3)), mask, view.frame.K_ir, np.array([0.0, -1.0, 0.0])).shape == (0, 3)
+
+
+def test_pipeline_adds_the_far_top_edge_on_a_rendered_box(rig, front_pose):
+    from quadwbg_ms.perception import Annotation, Perception, PerceptionConfig
+    from quadwbg_ms.perception.synthetic_render import render_view
+    from quadwbg_ms.perception.synthetic_trajectory import TARGET_ID, tabletop_scene
+
+    view = render_view(tabletop_scene("box"), rig, front_pose, seed=0)  # stereo depth: the frame has no depth
+    ann = Annotation.from_mask(view.seg_gt_rgb == TARGET_ID)
+    on, off = Perception(), Perception(PerceptionConfig(far_top_edge=False))
+    on.reset(view.frame, ann)
+    off.reset(view.frame, ann)
+    T = view.frame.T_base_from_cam
+    pts_on, pts_off = (p.last_output.object_points @ T[:3, :3].T + T[:3, 3] for p in (on, off))
+    new = pts_on[len(pts_off):]
+    np.testing.assert_allclose(pts_on[:len(pts_off)], pts_off)
+    assert len(new) >= 10, "the far top edge comes on top of the stereo cloud"
+    assert np.all(np.abs(new[:, 2] - 0.08) < 0.006) and np.all(_gap_to_far_outline(new) < 0.008)
+    assert new[:, 1].mean() > np.quantile(pts_off[:, 1], 0.95), "beyond the stereo cloud's far side"
