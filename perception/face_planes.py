@@ -300,13 +300,16 @@ def far_top_edge_points(obj: np.ndarray, mask: np.ndarray, K: np.ndarray, up: np
     # the level plane up . p = h as 1 / z = a + b u + c v
     coef = np.array([up[2] - up[0] * K[0, 2] / K[0, 0] - up[1] * K[1, 2] / K[1, 1],
                      up[0] / K[0, 0], up[1] / K[1, 1]]) / h
-    outline = mask & ~ndimage.binary_erosion(mask)
+    rows, cols = np.nonzero(mask)
+    v0, u0 = max(rows.min() - 6, 0), max(cols.min() - 6, 0)  # the mask's box: the filters stay local
+    crop = mask[v0:rows.max() + 7, u0:cols.max() + 7]
+    outline = crop & ~ndimage.binary_erosion(crop)
     bv, bu = np.nonzero(outline)
-    smooth = ndimage.gaussian_filter(mask.astype(np.float64), 1.5)
+    smooth = ndimage.gaussian_filter(crop.astype(np.float64), 1.5)
     outward = -np.stack([ndimage.sobel(smooth, axis=1)[bv, bu], ndimage.sobel(smooth, axis=0)[bv, bu]], axis=1)
     ok = _receding(coef, outward, c.far_cone_deg)
     inward = -outward[ok] / np.maximum(np.linalg.norm(outward[ok], axis=1, keepdims=True), 1e-12)
-    u, v = bu[ok] + c.inset_px * inward[:, 0], bv[ok] + c.inset_px * inward[:, 1]
+    u, v = u0 + bu[ok] + c.inset_px * inward[:, 0], v0 + bv[ok] + c.inset_px * inward[:, 1]
     z = _plane_depth(coef, u, v)
     good = np.isfinite(z)
     u, v, z = u[good], v[good], z[good]
