@@ -11,6 +11,7 @@ __all__ = [
     "D415_BASELINE_M",
     "d415_intrinsics",
     "pixel_rays",
+    "rays_through",
     "backproject_depth",
     "project_points",
     "transform_points",
@@ -61,6 +62,15 @@ def pixel_rays(K: np.ndarray, height: int, width: int) -> np.ndarray:
     return np.stack([x, y, np.ones_like(x)], axis=-1)
 
 
+def rays_through(u: np.ndarray, v: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Rays through pixel coordinates (sub-pixel allowed), scaled so that their z component is 1.
+
+    Shape: (N,), (N,), (3, 3) -> (N, 3)
+    """
+    u, v = np.asarray(u, np.float64), np.asarray(v, np.float64)
+    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+
+
 def backproject_depth(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Back-project a z-depth image to 3D points in the camera frame.
 
@@ -77,9 +87,7 @@ def backproject_depth(depth_m: np.ndarray, K: np.ndarray, mask: np.ndarray | Non
         valid &= mask.astype(bool)
     v, u = np.nonzero(valid)
     z = depth_m[v, u].astype(np.float64)
-    x = (u - K[0, 2]) / K[0, 0] * z
-    y = (v - K[1, 2]) / K[1, 1] * z
-    return np.stack([x, y, z], axis=-1)
+    return rays_through(u, v, K) * z[:, None]
 
 
 def project_points(points: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from .camera import rays_through
+
 __all__ = ["FacePlaneConfig", "fit_face_planes", "face_normal", "fill_from_face_planes", "far_top_edge_points",
            "TopEdgeConfig"]
 
@@ -244,8 +246,7 @@ def _faces_and_levels(kept: np.ndarray, vs: np.ndarray, us: np.ndarray, c: FaceP
     if up is None or K is None:
         return faces, label, [True] * len(faces)
     up = np.asarray(up, float) / np.linalg.norm(up)
-    rays = np.stack([(us - K[0, 2]) / K[0, 0], (vs - K[1, 2]) / K[1, 1], np.ones(len(us))], axis=1)
-    height = (rays @ up) * z
+    height = (rays_through(us, vs, K) @ up) * z
     top = float(np.percentile(height, 98))
     level = [abs(float(face_normal(f, K) @ up)) >= np.cos(np.deg2rad(c.max_tilt_deg))
              and np.any(label == i) and float(np.median(height[label == i])) >= top - c.top_margin_m
@@ -313,4 +314,4 @@ def far_top_edge_points(obj: np.ndarray, mask: np.ndarray, K: np.ndarray, up: np
     z = _plane_depth(coef, u, v)
     good = np.isfinite(z)
     u, v, z = u[good], v[good], z[good]
-    return np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=1)
+    return rays_through(u, v, K) * z[:, None]

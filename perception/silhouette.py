@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .camera import rays_through
+
 __all__ = ["SilhouetteConfig", "support_height", "height_above_support", "looks_opaque", "looks_see_through",
            "silhouette_height", "silhouette_solid", "inside_silhouette_solid", "solid_from_profile"]
 
@@ -89,7 +91,7 @@ def height_above_support(points: np.ndarray, up: np.ndarray, h_support: float) -
 
 def _frame(K: np.ndarray, mask: np.ndarray, up: np.ndarray):
     vs, us = np.nonzero(mask)
-    rays = np.stack([(us - K[0, 2]) / K[0, 0], (vs - K[1, 2]) / K[1, 1], np.ones(len(us))], axis=1)
+    rays = rays_through(us, vs, K)
     centre = rays.mean(axis=0)
     v = centre - (centre @ up) * up
     v /= np.linalg.norm(v)
