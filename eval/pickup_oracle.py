@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from pathlib import Path
 
@@ -68,6 +69,7 @@ from quadwbg_ms.eval.pickup_oracle_base import (  # noqa: F401  (re-exported: th
     _step,
     _support_boxes,
     oracle_variants,
+    run_executor,
 )
 from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig, planner_config
 from quadwbg_ms.eval.pickup_oracle_log import REASONS, summarise, validate_pickup_args, with_rules  # noqa: F401
@@ -75,6 +77,7 @@ from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
     box_centre_xy,
     rank_candidates,
     ring_centre_xy,
+    source_widths,
     tilted_copies,
     with_deeper_copies,
     with_palm_clearance,
@@ -92,6 +95,10 @@ class OracleTrialRunner(BasePlacement):
     _ring_xy: torch.Tensor | None = None
     """Centre (world xy) of the rim fitted to the target's top points of the last processed frame
     (:func:`ring_centre_xy`; None: not a ring, or not fitted), for the lever of far grasps."""
+    _seen_grasps: tuple[torch.Tensor, torch.Tensor] | None = None
+    """The detected grasps of this attempt so far (world TCP poses (K, 4, 4), newest first) and the target's
+    extent between their pads (the detector's width less its margins, m; (K,)), for the executor's
+    empty-close check; reset by :meth:`_forget_grasps`."""
     _support_top_m: float | None = None
     """Height of the top the target rests on (m), set per attempt; None: the centre estimate uses the seen
     points only (see :meth:`_grasps_world`)."""
@@ -166,6 +173,7 @@ class OracleTrialRunner(BasePlacement):
         arm_idx = u.agent.joint_indices(spec.ARM_JOINT_NAMES)
         supports = with_floor(_support_boxes(u, height_m), 1)
         self._support_top_m, self._cloud_world, self._ring_xy = float(height_m), None, None
+        self._forget_grasps()
         switch = self._switch_cls(1, self.rm, self.switch_config)
         obs = u.get_obs()
         base = _pose_from_raw(u.base_pose.raw_pose.cpu())
@@ -221,6 +229,10 @@ class OracleTrialRunner(BasePlacement):
                                            torch.linalg.norm(candidates[:, :3, 3] - centre, dim=-1)[:4]]
         return self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre), candidates
 
+    def _forget_grasps(self) -> None:
+        """Start a new table of detected grasps (:attr:`_seen_grasps`)."""
+        self._seen_grasps = None
+
     def _remember(self, frame, base: torch.Tensor) -> None:
         """The camera and body poses of the frame the perception just processed."""
         self._frame_T, self._frame_base, self._fresh = frame.T_base_from_cam, base.clone(), True
@@ -254,7 +266,13 @@ class OracleTrialRunner(BasePlacement):
         if len(g) == 0:
             return None, target_world, centre
         poses = grasps_to_tcp_poses(g, frame_T, g.depths - spec.GRIPPER.fingertip_beyond_tcp_m)
-        return base[0] @ torch.as_tensor(poses, dtype=DT), target_world, centre
+        world = base[0] @ torch.as_tensor(poses, dtype=DT)
+        extent = torch.as_tensor(g.widths, dtype=DT) - 2 * self.perception.detector.config.width_margin_m
+        old = self._seen_grasps
+        keep = 4 * self.cfg.max_pool
+        self._seen_grasps = (world, extent) if old is None else \
+            (torch.cat([world, old[0]])[:keep], torch.cat([extent, old[1]])[:keep])
+        return world, target_world, centre
 
     def _rank(self, grasps_world: torch.Tensor, base: torch.Tensor, centre: torch.Tensor | None):
         """:func:`rank_candidates` with this runner's RM, threshold, ``near_centre_m`` and, where the target's
@@ -275,11 +293,10 @@ class OracleTrialRunner(BasePlacement):
         """One env step of the grasping phase: legs held at the placement, arm and fingers as given."""
         _step(u, self.legs, arm, fingers)
 
-    def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None,
-               centre: torch.Tensor | None = None) -> dict:
-        """Plan over the ranked candidates (with deeper copies, see ``push_in_m``, when the target's centre
-        estimate ``centre`` is given; then backed-off copies) and execute the first feasible one."""
-        from quadwbg_ms.control.manipulation import GraspFailure, Stage
+    def _expand(self, candidates: torch.Tensor, centre: torch.Tensor | None) -> torch.Tensor:
+        """The ranked candidates as the planner gets them: with deeper copies (``push_in_m``) when the
+        target's centre estimate ``centre`` is given, the palm's clearance, then backed-off copies, then
+        the tilted top-down ones."""
         from quadwbg_ms.control.manipulation.planning import offset_along_approach
 
         # the same grasps backed off along the approach, tried after all of them (a grasp whose fingers
@@ -297,49 +314,93 @@ class OracleTrialRunner(BasePlacement):
 
         if centre is not None:
             candidates = with_deeper_copies(candidates, centre, self.cfg.push_in_m)
-        candidates = torch.cat([clear(candidates)] + backed + [clear(tilted)])
-        plan = self.planner.plan(self.q_cmd, candidates[None], base, supports)
-        record.update(plan_failure=GraspFailure(int(plan.failure[0])).label,
-                      candidate_failures=[GraspFailure(int(f)).label for f in plan.candidate_failure[0]])
-        if int(plan.failure[0]) != int(GraspFailure.NONE):
-            # planned without an RM switch and nothing feasible: the grasps were out of reach
-            label = GraspFailure.UNREACHABLE.label if record.get("switched_by") == "planner" else \
-                GraspFailure(int(plan.failure[0])).label
-            return dict(record, outcome=label, seconds=time.perf_counter() - t0)
-        record["chosen_candidate"] = int(plan.index[0])
-        ex = self._executor_cls(self.planner, 1)
-        ex.start(torch.ones(1, dtype=torch.bool), candidates[plan.index][None][0], self.q_cmd, plan.q_pre, supports,
-                 plan)
-        from quadwbg_ms.tasks.pickup import SUCCESS_RULES
+        return torch.cat([clear(candidates)] + backed + [clear(tilted)])
 
-        record["executed"] = True
-        success, lost_stage, max_gain, steps = {r: False for r in SUCCESS_RULES}, None, 0.0, 0
-        for _ in range(self.cfg.max_grasp_steps if max_steps is None else max_steps):
-            steps += 1
-            base = _pose_from_raw(u.base_pose.raw_pose.cpu())
-            q_meas = u.agent.robot.get_qpos()[:, arm_idx].to(DT)
-            grasping = u.agent.is_grasping(u.object).cpu()
-            if lost_stage is None and bool(ex.held_after_close[0]) and not bool(grasping[0]) \
-                    and int(ex.stage[0]) >= int(Stage.LIFT):
-                lost_stage = Stage(int(ex.stage[0])).name.lower()  # first step without both pads after the close
-            arm, fingers = ex.step(q_meas, base, grasping)
-            self._send(u, arm[0], float(fingers[0]))
-            info = u.evaluate()
-            for r in SUCCESS_RULES:
-                success[r] |= bool(info[f"success_{r}"][0])
-            max_gain = max(max_gain, float(info["object_height_gain_m"][0]))
-            if int(ex.stage[0]) in (int(Stage.DONE), int(Stage.FAILED)):
+    def _redetect(self, u, q_from: torch.Tensor, candidates: torch.Tensor, centre: torch.Tensor | None):
+        """After backing out of a grasp: the arm goes from the pre-grasp ``q_from`` back to the tracking
+        pose along the joint line the approach came (fingers open), and the perception takes one new frame.
+        Returns its grasps and the earlier ``candidates`` (moved with the target's centre estimate, which
+        the failed grasp may have nudged), ranked together, and the new centre estimate; the earlier ones
+        alone when the new frame gives nothing."""
+        from quadwbg_ms.perception import PerceptionError
+        from quadwbg_ms.perception_io import frame_from_obs
+        from quadwbg_ms.robot import spec
+
+        q_to = self.q_cmd[0]
+        q_from = q_from.to(q_to)
+        n = max(1, math.ceil(float((q_to - q_from).abs().max()) / (1.2 * 0.02)))  # the approach's joint speed
+        for i in range(1, n + 1 + self.cfg.settle_steps):
+            self._send(u, q_from + (q_to - q_from) * min(1.0, i / n), spec.GRIPPER.max_opening_m / 2)
+        obs = u.get_obs()
+        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        try:
+            frame = frame_from_obs(obs, world_from_base=base[0].numpy())
+            self.perception.step(frame)
+            self._remember(frame, base)
+        except PerceptionError as exc:
+            logger.info("perception step after backing out failed: %s", exc)
+            return candidates, centre
+        grasps_world, _, centre_now = self._grasps_world()
+        if centre_now is not None and centre is not None:
+            shift = centre_now - centre
+            candidates = candidates.clone()
+            candidates[:, :3, 3] += shift
+            if self._seen_grasps is not None:  # the earlier detections move with them (their widths stay)
+                seen, fresh = self._seen_grasps[0].clone(), 0 if grasps_world is None else len(grasps_world)
+                seen[fresh:, :3, 3] += shift
+                self._seen_grasps = (seen, self._seen_grasps[1])
+        centre = centre if centre_now is None else centre_now
+        pool = candidates if grasps_world is None else torch.cat([grasps_world, candidates])[: self.cfg.max_pool]
+        return self._rank(pool, base, centre)[0], centre
+
+    def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None,
+               centre: torch.Tensor | None = None) -> dict:
+        """Plan over the ranked candidates (:meth:`_expand`) and execute the first feasible one; when it
+        closes on nothing or on an edge and backs out, detect again from the tracking pose and try the best
+        feasible grasp at least ``regrasp_shift_m`` from the ones backed out of (``grasp_attempts``)."""
+        from quadwbg_ms.control.manipulation import GraspFailure
+
+        result, openings, failed, stop = None, [], [], None
+        for attempt in range(max(1, self.cfg.grasp_attempts)):
+            expanded = self._expand(candidates, centre)
+            if failed:
+                far = torch.cdist(expanded[:, :3, 3], torch.stack(failed)).amin(-1) >= self.cfg.regrasp_shift_m
+                expanded = expanded[far]
+                if len(expanded) == 0:
+                    stop = "none_far"
+                    break
+            widths = source_widths(expanded, *self._seen_grasps) if self._seen_grasps is not None else \
+                torch.full((len(expanded),), float("nan"), dtype=DT)
+            plan = self.planner.plan(self.q_cmd, expanded[None], base, supports)
+            if attempt == 0:
+                record.update(plan_failure=GraspFailure(int(plan.failure[0])).label,
+                              candidate_failures=[GraspFailure(int(f)).label for f in plan.candidate_failure[0]])
+            if int(plan.failure[0]) != int(GraspFailure.NONE):
+                if result is not None:  # backed out of a grasp and no other one is feasible
+                    stop = "infeasible"
+                    logger.info("no feasible grasp after backing out: %d candidates, %s", len(expanded), {
+                        GraspFailure(int(f)).label: int((plan.candidate_failure[0] == f).sum())
+                        for f in plan.candidate_failure[0].unique()})
+                    break
+                # planned without an RM switch and nothing feasible: the grasps were out of reach
+                label = GraspFailure.UNREACHABLE.label if record.get("switched_by") == "planner" else \
+                    GraspFailure(int(plan.failure[0])).label
+                return dict(record, outcome=label, seconds=time.perf_counter() - t0)
+            k = int(plan.index[0])
+            record.setdefault("chosen_candidate", k)
+            ex = self._executor_cls(self.planner, 1)
+            ex.start(torch.ones(1, dtype=torch.bool), expanded[k:k + 1], self.q_cmd, plan.q_pre, supports, plan,
+                     expected_width_m=widths[k:k + 1])
+            result = run_executor(u, ex, arm_idx, self.cfg.max_grasp_steps if max_steps is None else max_steps,
+                                  self._send, self.cfg.success_rule)
+            openings.append(round(float(ex.opening_after_close_m[0]), 4))
+            if not bool(ex.retreated[0]) or attempt + 1 >= self.cfg.grasp_attempts:
                 break
-        info = u.evaluate()
-        for r in SUCCESS_RULES:
-            outcome = ex.outcome(torch.tensor([success[r]]), info["is_grasped"].cpu(), info["fallen"].cpu())
-            record[f"outcome_{r}"] = "success" if success[r] else GraspFailure(int(outcome[0])).label
-        return dict(record, outcome=record[f"outcome_{self.cfg.success_rule}"],
-                    final_stage=Stage(int(ex.stage[0])).name.lower(), held_after_close=bool(ex.held_after_close[0]),
-                    lost_grasp_in=lost_stage, held_at_end=bool(info["is_grasped"][0]), grasp_steps=steps,
-                    lift_commanded_m=float(ex.progress[0]),
-                    max_lift_m=max_gain, tcp_to_object_m=float(info["tcp_to_object_m"][0]),
-                    lift_m=float(info["object_height_gain_m"][0]), seconds=time.perf_counter() - t0)
+            failed.append(expanded[k, :3, 3])
+            candidates, centre = self._redetect(u, ex.q_cmd[0], candidates, centre)
+            base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        return dict(record, **result, grasp_attempts=len(openings), opening_after_close_m=openings,
+                    regrasp_stopped_by=stop, seconds=time.perf_counter() - t0)
 
 
 # ---------------------------------------------------------------------- the evaluation

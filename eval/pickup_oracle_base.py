@@ -189,13 +189,15 @@ class BasePlacement:
         workspace the body tips over), the ``base_check_candidates`` nearest to the reset pose are
         scored by how many of the target's :func:`oracle_variants` the planner can execute from there;
         the order is most plannable, then nearest. A target whose best base plans at least half of the
-        variants is taken; otherwise the next target is tried and the best seen is kept."""
+        variants is taken; otherwise the next target is tried and the best seen is kept, with the other
+        targets' standable candidates after its own (unchecked, for :meth:`_next_base`: a thin box's
+        top-centre target on the table had a single standable candidate, and no second view)."""
         from quadwbg_ms.reach import GORM
 
         centre = u.object_centre().cpu().to(DT)
         base_now = _pose_from_raw(u.base_pose.raw_pose.cpu())
         supports = _support_boxes(u, height_m) if supports is None else supports
-        best = None
+        best, others = None, []
         tilt = self.cfg.base_tilt_rad
         for name, target in _oracle_targets(centre[0], base_now[0, :3, 3], float(u.object_half_height_m[0]),
                                             _rim_radius_m(u), tilt):
@@ -220,7 +222,12 @@ class BasePlacement:
                 idx, score, n_var = idx[:1], torch.zeros(1, dtype=torch.long), 0
             ranked = torch.sort(-score, stable=True)
             order, score = idx[ranked.indices], ranked.values.neg()
-            pool, pool_reachability = world[order], gorm.reachability[0, order]
+            # the unchecked standable candidates after them (nearest first): another view when every
+            # checked one is within 0.1 m of the bases tried (GORM's candidates crowd the best poses)
+            rest = torch.where(ok)[0]
+            rest = rest[torch.argsort(dist[rest])][len(idx):]
+            pool_idx = torch.cat([order, rest])
+            pool, pool_reachability = world[pool_idx], gorm.reachability[0, pool_idx]
             picks = []
             for i, sc in zip(order.tolist(), score.tolist()):
                 if all(float(torch.linalg.norm(world[i, :3, 3] - world[j, :3, 3])) >= 0.1 for j, _ in picks):
@@ -229,13 +236,23 @@ class BasePlacement:
                     break
             choices = [dict(kind=name, base=world[i][None], plannable=f"{sc}/{n_var}", score=sc / max(n_var, 1),
                             gorm_reachability=float(gorm.reachability[0, i]), pool=pool,
-                            pool_reachability=pool_reachability) for i, sc in picks]
+                            pool_reachability=pool_reachability, checked=len(order)) for i, sc in picks]
             if best is None or choices[0]["score"] > best[0]["score"]:
+                if best is not None:
+                    others.append(best[0])
                 best = choices
+            else:
+                others.append(choices[0])
             if m <= 0 or 2 * picks[0][1] >= n_var:
                 break
         if best is None:
             raise NoBasePoseError("GORM found no feasible base pose the legs can stand in")
+        if others:
+            first = best[0]
+            pool = torch.cat([first["pool"]] + [o["pool"] for o in others])
+            reach = torch.cat([first["pool_reachability"]] + [o["pool_reachability"] for o in others])
+            for c in best:
+                c.update(pool=pool, pool_reachability=reach, checked=first["checked"])
         return best
 
     def place_at(self, u, choice: dict) -> dict:
@@ -277,12 +294,16 @@ class BasePlacement:
         from which the planner can execute the most of ``grasps`` (those detected so far, ranked; the
         object has not been touched; in the base-choice order among equals: most plannable oracle
         variants, nearest); without detected grasps (or none plannable), the first of them in the
-        base-choice order. ``supports``: the support box (None on the floor)."""
+        base-choice order; when every checked one is that near, the nearest unchecked standable one (as
+        many checked against ``grasps``). ``supports``: the support box (None on the floor)."""
         pool, first = choices[0]["pool"], choices[0]
         keep = torch.stack([torch.linalg.norm(pool[:, :3, 3] - t, dim=-1) >= 0.1 for t in tried]).all(0)
+        checked = torch.arange(len(pool)) < first.get("checked", len(pool))
+        if bool((keep & checked).any()):
+            keep &= checked
         if not bool(keep.any()):
             return None
-        idx = torch.where(keep)[0]
+        idx = torch.where(keep)[0][: max(1, self.cfg.base_check_candidates)]
         j, label = int(idx[0]), "next"
         if grasps is not None and len(grasps) > 0:
             grasps = grasps[: self.cfg.max_candidates]
@@ -303,3 +324,45 @@ class BasePlacement:
         arm = kf[u.agent.joint_indices(spec.ARM_JOINT_NAMES).cpu()]
         return settle_until_still(u, lambda: _step(u, legs, arm, spec.GRIPPER.max_opening_m / 2),
                                   self.cfg.object_settle_steps, self.cfg.min_object_settle_steps)
+
+
+def run_executor(u, ex, arm_idx, max_steps: int, send, success_rule: str) -> dict:
+    """Run a started :class:`GraspExecutor` (one env) until it is done or failed, at most ``max_steps`` env
+    steps, each sent by ``send(u, arm, fingers)``; the outcome under each task rule (``outcome``: under
+    ``success_rule``) and the execution's log. The executor gets the measured gripper opening (the finger
+    joints' sum) for its empty-close check."""
+    from quadwbg_ms.control.manipulation import GraspFailure, Stage
+    from quadwbg_ms.robot import spec
+    from quadwbg_ms.tasks.pickup import SUCCESS_RULES
+
+    finger_idx = u.agent.joint_indices(spec.GRIPPER_JOINT_NAMES)
+    lifting = (int(Stage.LIFT), int(Stage.HOLD), int(Stage.DONE), int(Stage.FAILED))  # not RETREAT
+    success, lost_stage, max_gain, steps = {r: False for r in SUCCESS_RULES}, None, 0.0, 0
+    for _ in range(max_steps):
+        steps += 1
+        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        qpos = u.agent.robot.get_qpos()
+        q_meas = qpos[:, arm_idx].to(DT)
+        grasping = u.agent.is_grasping(u.object).cpu()
+        if lost_stage is None and bool(ex.held_after_close[0]) and not bool(grasping[0]) \
+                and int(ex.stage[0]) in lifting and not bool(ex.retreated[0]):
+            lost_stage = Stage(int(ex.stage[0])).name.lower()  # first step without both pads after the close
+        arm, fingers = ex.step(q_meas, base, grasping, qpos[:, finger_idx].sum(-1).cpu().to(DT))
+        send(u, arm[0], float(fingers[0]))
+        info = u.evaluate()
+        for r in SUCCESS_RULES:
+            success[r] |= bool(info[f"success_{r}"][0])
+        max_gain = max(max_gain, float(info["object_height_gain_m"][0]))
+        if int(ex.stage[0]) in (int(Stage.DONE), int(Stage.FAILED)):
+            break
+    info = u.evaluate()
+    rec = dict(executed=True)
+    for r in SUCCESS_RULES:
+        outcome = ex.outcome(torch.tensor([success[r]]), info["is_grasped"].cpu(), info["fallen"].cpu())
+        rec[f"outcome_{r}"] = "success" if success[r] else GraspFailure(int(outcome[0])).label
+    return dict(rec, outcome=rec[f"outcome_{success_rule}"],
+                final_stage=Stage(int(ex.stage[0])).name.lower(), held_after_close=bool(ex.held_after_close[0]),
+                lost_grasp_in=lost_stage, held_at_end=bool(info["is_grasped"][0]), grasp_steps=steps,
+                lift_commanded_m=float(ex.progress[0]),
+                max_lift_m=max_gain, tcp_to_object_m=float(info["tcp_to_object_m"][0]),
+                lift_m=float(info["object_height_gain_m"][0]))

@@ -22,7 +22,15 @@ class PickupOracleConfig:
     max_candidates: int = 12
     """Detected grasps passed to the switch and the planner (best scores first)."""
     max_grasp_steps: int = 450
-    """Env steps of the grasping phase before the trial ends."""
+    """Env steps of each grasp attempt before it ends."""
+    grasp_attempts: int = 2
+    """Grasps executed at most per placement: when the gripper closes on nothing or on an edge (the
+    executor's empty-close check, ``ExecutorConfig.empty_close_ratio``, against the detector's width less
+    its margins) the hand backs out to the pre-grasp and the next feasible candidate at least
+    ``regrasp_shift_m`` away is planned from there (the object may have been nudged; no new detection).
+    1: one grasp, as before."""
+    regrasp_shift_m: float = 0.02
+    """Smallest TCP distance of the next attempt's grasp from the one backed out of (m)."""
     max_pool: int = 24
     """Grasps kept over the tracking detections (newest first)."""
     centre_xy: str = "box"

@@ -62,6 +62,27 @@ def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: tor
     order = torch.sort(key, stable=True).indices
     return grasps_world[order], ok[order], reach[order]
 
+def source_widths(candidates: torch.Tensor, sources: torch.Tensor, widths: torch.Tensor, tol_m: float = 2e-3,
+                  min_cos: float = 0.999) -> torch.Tensor:
+    """The width of the detection each candidate derives from: the first source whose closing axis (y) is the
+    candidate's (|cos| >= ``min_cos``) and whose approach line (through its TCP along its x) passes within
+    ``tol_m`` of the candidate's TCP. The copies made here keep both: deeper, backed-off and palm-cleared
+    ones move along the approach, the tilted ones turn about the closing axis through the TCP. NaN where no
+    source matches. Shape: (K, 4, 4), (S, 4, 4), (S,) -> (K,)."""
+    out = torch.full((len(candidates),), float("nan"), dtype=widths.dtype)
+    if len(candidates) == 0 or len(sources) == 0:
+        return out
+    cos = (candidates[:, None, :3, 1] * sources[None, :, :3, 1]).sum(-1).abs()  # (K, S)
+    rel = candidates[:, None, :3, 3] - sources[None, :, :3, 3]
+    along = (rel * sources[None, :, :3, 0]).sum(-1, keepdim=True)
+    off = torch.linalg.norm(rel - along * sources[None, :, :3, 0], dim=-1)
+    match = (cos >= min_cos) & (off <= tol_m)
+    first = match.to(torch.long).argmax(-1)
+    hit = match.any(-1)
+    out[hit] = widths[first[hit]]
+    return out
+
+
 def box_centre_xy(points: torch.Tensor) -> torch.Tensor:
     """Middle of the smallest rectangle around the points seen from above (world xy). Shape: (N, 3) -> (2,)."""
     from quadwbg_ms.perception.pointcloud import min_area_rectangle_axes

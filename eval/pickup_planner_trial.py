@@ -300,6 +300,7 @@ class PlannerTrialRunner(OracleTrialRunner):
     def _run_trial(self, env, seed: int, height_m: float) -> dict:
         self._target_world_pts, self._anchor, self.reacquisitions, self._tracked = None, None, 0, True
         self._trace, self._last_frame, self._look_base = [], None, None
+        self._forget_grasps()
         from quadwbg_ms.control.manipulation import GraspFailure, with_floor
         from quadwbg_ms.perception import PerceptionError
         from quadwbg_ms.reach.so3 import invert_pose

@@ -91,18 +91,19 @@ def test_first_feasible_candidate_is_chosen(planner):
     assert plan.candidate_failure[0].tolist() == [GraspFailure.IK_FAILURE, GraspFailure.NONE]
 
 
-def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600, lift_path=False, sag=None, config=None):
+def _run_executor(planner, grasp_world, base_fn, grasping_fn, steps=600, lift_path=False, sag=None, config=None,
+                  expected_width_m=None, opening_fn=None):
     """Kinematic loop: the arm follows its targets exactly (less ``sag``, rad per joint, when given);
     returns the executor and the stage log (the TCP at the close: of the measured joints)."""
     ex = GraspExecutor(planner, 1) if config is None else GraspExecutor(planner, 1, config)
     plan = planner.plan(_ready(), grasp_world[:, None], base_fn(0), with_floor(None, 1))
     assert plan.failure.tolist() == [GraspFailure.NONE]
     ex.start(torch.ones(1, dtype=torch.bool), grasp_world, _ready(), plan.q_pre, with_floor(None, 1),
-             plan if lift_path else None)
+             plan if lift_path else None, expected_width_m=expected_width_m)
     q, stages, tcp_at_close = _ready(), [], None
     for k in range(steps):
         base = base_fn(k)
-        q, fingers = ex.step(q, base, grasping_fn(ex))
+        q, fingers = ex.step(q, base, grasping_fn(ex), None if opening_fn is None else opening_fn(ex))
         if sag is not None:
             q = q - sag
         stages.append(int(ex.stage[0]))
@@ -259,6 +260,44 @@ def test_integral_correction_removes_a_steady_sag(planner):
         errors[gain] = float(torch.linalg.norm(tcp_close[:3, 3] - g[0, :3, 3]))
         assert float(ex.bias.abs().max()) <= ExecutorConfig().max_bias_rad
     assert errors[0.1] < 5e-3 < 0.01 < errors[0.0]
+
+
+def test_an_empty_close_backs_out_to_the_pre_grasp(planner):
+    """Fingers closed to 1 mm on a grasp expecting 30 mm between the pads: no lift; the gripper opens and
+    the hand backs out along the approach, then the env fails as missed with ``retreated`` set. A close
+    that stops at the expected width, or one with no expected width, lifts as before."""
+    g = _grasp([0.6, 0.0, 0.30])[None]
+    width = torch.tensor([0.03], dtype=DT)
+    ex, stages, _, q, fingers = _run_executor(planner, g, lambda k: _base(), lambda ex: torch.tensor([True]),
+                                              expected_width_m=width,
+                                              opening_fn=lambda ex: torch.tensor([0.001], dtype=DT))
+    order = [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]]
+    assert order == [Stage.APPROACH, Stage.DESCEND, Stage.CLOSE, Stage.RETREAT, Stage.FAILED]
+    assert bool(ex.retreated[0]) and float(ex.opening_after_close_m[0]) == pytest.approx(0.001)
+    assert GraspFailure(int(ex.failure[0])) == GraspFailure.MISSED
+    assert float(fingers[0]) == pytest.approx(ex.config.open_m)
+    # the hand ended at the pre-grasp: back along the approach (+z here) by pre_grasp_m, not lifted
+    tcp = _base()[0] @ planner.chain.fk(q)[0]
+    assert float(tcp[2, 3] - g[0, 2, 3]) == pytest.approx(planner.config.pre_grasp_m, abs=5e-3)
+    for expected, opening in ((width, 0.029), (None, 0.001)):
+        ex, stages, *_ = _run_executor(planner, g, lambda k: _base(), lambda ex: torch.tensor([True]),
+                                       expected_width_m=expected,
+                                       opening_fn=lambda ex, o=opening: torch.tensor([o], dtype=DT))
+        assert Stage.RETREAT not in stages and stages[-1] == Stage.DONE and not bool(ex.retreated[0])
+
+
+def test_source_widths_follow_copies_along_the_approach_and_tilts():
+    from quadwbg_ms.control.manipulation.planning import offset_along_approach
+    from quadwbg_ms.eval.pickup_oracle_rank import source_widths, tilted_copies
+
+    src = torch.stack([_grasp([0.6, 0.0, 0.30]), make_pose(DOWN @ rot_z(torch.tensor(0.5, dtype=DT)),
+                                                            torch.tensor([0.6, 0.1, 0.3], dtype=DT))])
+    widths = torch.tensor([0.03, 0.05], dtype=DT)
+    cands = torch.cat([offset_along_approach(src[1:], -0.03), tilted_copies(src[:1], (0.6,)), src[:1],
+                       _grasp([0.6, 0.01, 0.30])[None]])
+    out = source_widths(cands, src, widths)
+    assert out[:3].tolist() == pytest.approx([0.05, 0.03, 0.03])
+    assert torch.isnan(out[3])  # 1 cm to the side of every source: none matches
 
 
 def test_outcome_reports_missed_and_slipped(planner):

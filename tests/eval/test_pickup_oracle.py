@@ -341,3 +341,70 @@ def test_oracle_lift_extends_the_default_lift_line():
     tcp = base[0] @ planner.chain.fk(plan.q_lift[:, -1])[0]
     assert float(tcp[2, 3] - grasp[0, 0, 2, 3]) == pytest.approx(cfg.lift_m, abs=6e-3)
 
+
+
+def test_next_base_falls_back_to_an_unchecked_candidate_when_the_checked_ones_crowd_the_first():
+    """GORM's checked candidates may all lie within 0.1 m of the base tried (no other view of the target):
+    the next base is then the nearest unchecked standable candidate, not none; a checked one far enough
+    away is still preferred."""
+    runner = object.__new__(OracleTrialRunner)
+    runner.cfg = PickupOracleConfig()
+    pool = torch.eye(4, dtype=DT).repeat(5, 1, 1)
+    pool[:, 0, 3] = torch.tensor([0.0, 0.03, 0.06, 0.5, 0.8], dtype=DT)  # 3 checked near, 2 unchecked
+    choices = [dict(kind="top_centre", pool=pool, pool_reachability=torch.ones(5), checked=3)]
+    tried = [pool[0, :3, 3]]
+    nxt = runner._next_base(choices, tried, None, None)
+    assert float(nxt["base"][0, 0, 3]) == pytest.approx(0.5) and nxt["plannable"] == "next"
+    pool[2, 0, 3] = 0.3  # a checked one 0.3 m away
+    assert float(runner._next_base(choices, tried, None, None)["base"][0, 0, 3]) == pytest.approx(0.3)
+    pool[3:, 0, 3] = 0.05  # nothing 0.1 m away at all
+    pool[2, 0, 3] = 0.06
+    assert runner._next_base(choices, tried, None, None) is None
+
+
+def test_a_grasp_backed_out_of_is_followed_by_the_best_feasible_one_away_from_it():
+    """``_grasp`` with a fake planner and executor: the first grasp closes on nothing and backs out; after
+    the new detection the planner gets only candidates 2 cm or more from it, and the second grasp's result
+    is the trial's, with both openings logged."""
+    from quadwbg_ms.control.manipulation import GraspFailure
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    grasps = torch.stack([make_pose(down, torch.tensor([x, 0.0, 0.1], dtype=DT)) for x in (0.0, 0.01, 0.05)])
+    runner = object.__new__(OracleTrialRunner)
+    runner.cfg = PickupOracleConfig(push_in_m=(), back_off_m=(), tilt_rad=(), palm_margin_m=-1.0)
+    runner.q_cmd = torch.zeros(1, 6, dtype=DT)
+    runner._seen_grasps = (grasps, torch.full((3,), 0.03, dtype=DT))
+    planned = []
+
+    def plan(q_now, cands, base, supports):
+        planned.append(cands[0].clone())
+        return SimpleNamespace(failure=torch.tensor([int(GraspFailure.NONE)]), index=torch.tensor([0]),
+                               candidate_failure=torch.zeros(1, len(cands[0]), dtype=torch.long),
+                               q_pre=torch.zeros(1, 6, dtype=DT))
+
+    runner.planner = SimpleNamespace(plan=plan)
+    started = []
+
+    class FakeExecutor:
+        def __init__(self, planner, n):
+            self.q_cmd = torch.ones(1, 6, dtype=DT)
+            self.retreated = torch.tensor([not started])  # the first one backs out
+            self.opening_after_close_m = torch.tensor([0.001 if not started else 0.028], dtype=DT)
+
+        def start(self, mask, grasp_world, q_now, q_pre, supports, plan, expected_width_m=None):
+            started.append((grasp_world.clone(), expected_width_m.clone()))
+
+    runner._executor_cls = FakeExecutor
+    runner._redetect = lambda u, q_from, cands, centre: (cands, centre)
+    outcomes = iter(["missed", "success"])
+    u = SimpleNamespace(base_pose=SimpleNamespace(raw_pose=torch.tensor([[0.0, 0, 0, 1, 0, 0, 0]])))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("quadwbg_ms.eval.pickup_oracle.run_executor",
+                   lambda u, ex, arm_idx, steps, send, rule: dict(outcome=next(outcomes), executed=True))
+        rec = runner._grasp(u, {}, grasps, torch.eye(4, dtype=DT)[None], None, None, 0.0)
+    assert rec["outcome"] == "success" and rec["grasp_attempts"] == 2
+    assert rec["opening_after_close_m"] == [0.001, 0.028]
+    assert len(planned) == 2 and len(planned[0]) == 3
+    assert [round(float(x), 3) for x in planned[1][:, 0, 3]] == [0.05]  # 0.0 tried, 0.01 within 2 cm of it
+    assert float(started[0][1][0]) == pytest.approx(0.03)  # the detection's width reached the executor

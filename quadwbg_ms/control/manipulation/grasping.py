@@ -16,7 +16,12 @@ to the body's small motions while it stands. Stages per env:
               grasp joints; capped at the height the planner solved), else by IK each step as far as it
               solves (upright while IK solves it, else position first: the hand tilts, the planner's
               ``lift_ik``);
-``HOLD``      stays at the lifted pose (``done`` after ``hold_steps``).
+``HOLD``      stays at the lifted pose (``done`` after ``hold_steps``);
+``RETREAT``   after a close on nothing or on an edge (the measured opening below
+              ``empty_close_ratio`` of the grasp's expected width, where both are given): the
+              gripper opens and the TCP backs out along the approach to the pre-grasp, then the env
+              is ``FAILED`` with :attr:`GraspFailure.MISSED` and :attr:`GraspExecutor.retreated` set,
+              so that the caller may start another grasp from there.
 
 Every commanded configuration is checked against the body and the supports; a hit stops the
 env with :attr:`GraspFailure.COLLISION`. Batched over envs in torch.
@@ -56,6 +61,7 @@ class Stage(IntEnum):
     HOLD = 5
     DONE = 6
     FAILED = 7
+    RETREAT = 8
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,14 @@ class ExecutorConfig:
     """Lift speed (m/s)."""
     hold_steps: int = 40
     """Steps held at the top."""
+    empty_close_ratio: float = 0.25
+    """After the close, a measured opening below this fraction of the grasp's expected width (the target's
+    extent between the pads, :meth:`GraspExecutor.start`'s ``expected_width_m``) is a close on nothing or
+    on an edge: the hand backs out (``RETREAT``) instead of lifting. Two drills on the 0.75 m table had
+    closed to 1-2 mm on 28-34 mm handles, pinching an edge between the fingertips, and slipped in the lift.
+    0 (or no widths given): off."""
+    retreat_speed_m_s: float = 0.1
+    """TCP speed backing out along the approach (m/s)."""
     integral_gain: float = 0.1
     """Joint-space integral correction per step (fraction of the joint error ``command - measured``
     added to a per-joint bias sent on top of the command): the arm's joint PD runs with gravity on and
@@ -122,6 +136,12 @@ class GraspExecutor:
         """Stage progress: steps (approach, close, hold) or metres (descend, lift)."""
         self.steps_in_stage = torch.zeros(n, dtype=torch.long)
         self.held_after_close = torch.zeros(n, dtype=torch.bool)
+        self.expected_width_m = torch.full((n,), float("nan"), dtype=dt)
+        """Expected opening of each env's grasp once closed (m; NaN: unknown, no empty-close check)."""
+        self.opening_after_close_m = torch.full((n,), float("nan"), dtype=dt)
+        """Measured opening at the end of the close (m; NaN until then or when not measured)."""
+        self.retreated = torch.zeros(n, dtype=torch.bool)
+        """Envs that backed out after an empty close (``FAILED`` with ``MISSED``, hand at the pre-grasp)."""
         self.supports: SupportBoxes | None = None
         self.has_lift_path = torch.zeros(n, dtype=torch.bool)
         self.lift_q: torch.Tensor | None = None
@@ -136,10 +156,11 @@ class GraspExecutor:
     @property
     def active(self) -> torch.Tensor:
         """Envs executing (not idle, done or failed). Shape: (N,) bool."""
-        return (self.stage >= int(Stage.APPROACH)) & (self.stage <= int(Stage.HOLD))
+        return ((self.stage >= int(Stage.APPROACH)) & (self.stage <= int(Stage.HOLD))) | \
+            (self.stage == int(Stage.RETREAT))
 
     def start(self, mask: torch.Tensor, grasp_world: torch.Tensor, q_now: torch.Tensor, q_pre: torch.Tensor,
-              supports: SupportBoxes, plan=None) -> None:
+              supports: SupportBoxes, plan=None, expected_width_m: torch.Tensor | None = None) -> None:
         """Begin executing planned grasps for the envs in ``mask``.
 
         Args:
@@ -150,6 +171,9 @@ class GraspExecutor:
             supports: supports and floor per env (all N envs).
             plan: the :class:`~quadwbg_ms.control.manipulation.planning.GraspPlan` (all N envs) whose
                 checked lift line the lift follows; None: IK each step.
+            expected_width_m: the target's extent between the pads of each grasp (m; NaN: unknown), for
+                the empty-close check (:attr:`ExecutorConfig.empty_close_ratio`); None: unknown.
+                Shape: (N,).
         """
         dt = self.q_cmd.dtype
         self.grasp_world[mask] = grasp_world[mask].to(dt)
@@ -159,6 +183,10 @@ class GraspExecutor:
         self._enter(mask, Stage.APPROACH)
         self.failure[mask] = int(GraspFailure.NONE)
         self.held_after_close[mask] = False
+        self.retreated[mask] = False
+        self.opening_after_close_m[mask] = float("nan")
+        self.expected_width_m[mask] = float("nan") if expected_width_m is None else \
+            expected_width_m.to(dt)[mask]
         self.supports = supports
         chosen = plan.descend_vertically if plan is not None and plan.descend_vertically is not None else \
             descends_vertically(self.grasp_world, self.planner.config.vertical_descent_rad)
@@ -192,21 +220,28 @@ class GraspExecutor:
         back = torch.where(st == int(Stage.APPROACH), torch.full_like(self.progress, pc.pre_grasp_m),
                            torch.where(st == int(Stage.DESCEND), (pc.pre_grasp_m - self.progress).clamp_min(0.0),
                                        torch.zeros_like(self.progress)))
+        back = torch.where(st == int(Stage.RETREAT), self.progress.clamp(max=pc.pre_grasp_m), back)
         target = inv @ backed_off(self.grasp_world, back, self.vertical)
-        rise = torch.where(st >= int(Stage.LIFT), self.progress, torch.zeros_like(self.progress))
+        raise_mask = self._lifting()
+        rise = torch.where(raise_mask, self.progress, torch.zeros_like(self.progress))
         up = inv @ lifted(self.grasp_world, rise)
-        raise_mask = st >= int(Stage.LIFT)
         target[raise_mask] = up[raise_mask]
         return target
 
-    def step(self, q_measured: torch.Tensor, base_world: torch.Tensor, grasping: torch.Tensor
-             ) -> tuple[torch.Tensor, torch.Tensor]:
+    def _lifting(self) -> torch.Tensor:
+        """Envs lifting or holding (their TCP target rises from the grasp). Shape: (N,) bool."""
+        return (self.stage == int(Stage.LIFT)) | (self.stage == int(Stage.HOLD))
+
+    def step(self, q_measured: torch.Tensor, base_world: torch.Tensor, grasping: torch.Tensor,
+             opening_m: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """One control step.
 
         Args:
             q_measured: measured arm joints. Shape: (N, 6).
             base_world: measured body poses in the world. Shape: (N, 4, 4).
             grasping: both pads on the object (the agent's contact check). Shape: (N,) bool.
+            opening_m: measured gripper opening (m, the finger joints' sum: the gripper's own encoder);
+                None: not measured (no empty-close check). Shape: (N,).
 
         Returns:
             Arm joint targets (N, 6) and finger targets (half opening, m) (N,).
@@ -227,7 +262,7 @@ class GraspExecutor:
             target = self._targets(base_world)
             solved = torch.zeros_like(act)
             goal = self.q_goal.clone()
-            lifting = st >= int(Stage.LIFT)
+            lifting = self._lifting()
             on_path = act & lifting & self.has_lift_path
             if bool(on_path.any()):
                 goal[on_path] = self._on_lift_path(on_path)
@@ -238,7 +273,7 @@ class GraspExecutor:
                     solved[mask] = res.success
                     goal[mask] = res.qpos
             # an unsolved lift/hold step keeps the previous goal (the lift stops where IK stops solving)
-            keep = act & ~solved & (st >= int(Stage.LIFT))
+            keep = act & ~solved & lifting
             goal[keep] = self.q_goal[keep]
             self.q_goal = goal
             # one scale for all joints: the approach follows the straight joint-space line the planner checked
@@ -249,11 +284,11 @@ class GraspExecutor:
             self.q_cmd[approach] = self.q_cmd[approach] + step[approach]
             direct = act & (st != int(Stage.APPROACH))
             self.q_cmd[direct] = self.q_goal[direct]
-            self._advance(q_measured, grasping, solved)
+            self._advance(q_measured, grasping, solved, opening_m)
             hit = act & self.planner.in_collision(self.q_cmd[:, None], base_world, self.supports)[:, 0]
             self.fail(hit, GraspFailure.COLLISION)
         fingers = torch.where(self.stage >= int(Stage.CLOSE), 0.0, c.open_m).to(torch.float32)
-        fingers[self.stage == int(Stage.IDLE)] = c.open_m
+        fingers[(self.stage == int(Stage.IDLE)) | (self.stage == int(Stage.RETREAT)) | self.retreated] = c.open_m
         out = self.q_cmd.clone()
         running = self.active
         out[running] = out[running] + self.bias[running]
@@ -268,7 +303,8 @@ class GraspExecutor:
         rows = torch.arange(q.shape[0])
         return q[rows, i] + t * (q[rows, i + 1] - q[rows, i])
 
-    def _advance(self, q_measured: torch.Tensor, grasping: torch.Tensor, solved: torch.Tensor) -> None:
+    def _advance(self, q_measured: torch.Tensor, grasping: torch.Tensor, solved: torch.Tensor,
+                 opening_m: torch.Tensor | None = None) -> None:
         c, pc = self.config, self.planner.config
         st, n = self.stage.clone(), self.steps_in_stage
         err = (q_measured - self.q_goal).abs().amax(-1)
@@ -282,7 +318,19 @@ class GraspExecutor:
         close = st == int(Stage.CLOSE)
         closed = close & (n >= c.close_steps)
         self.held_after_close[closed] = grasping[closed]
-        self._enter(closed, Stage.LIFT)
+        empty = torch.zeros_like(closed)
+        if opening_m is not None:
+            opening_m = opening_m.to(self.progress)
+            self.opening_after_close_m[closed] = opening_m[closed]
+            if c.empty_close_ratio > 0:  # NaN widths compare False: no check
+                empty = closed & (opening_m < c.empty_close_ratio * self.expected_width_m)
+        self._enter(closed & ~empty, Stage.LIFT)
+        self._enter(empty, Stage.RETREAT)
+        back = st == int(Stage.RETREAT)
+        self.progress[back] += c.retreat_speed_m_s * c.control_dt_s
+        out = back & (self.progress >= pc.pre_grasp_m)
+        self.fail(out, GraspFailure.MISSED)
+        self.retreated[out] = True
         if self.lift_q is not None:
             self.lift_q[closed, 0] = self.q_goal[closed]  # the path starts at the grasp joints
         lift = (st == int(Stage.LIFT)) & solved
