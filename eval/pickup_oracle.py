@@ -320,8 +320,8 @@ class OracleTrialRunner(BasePlacement):
         """After backing out of a grasp: the arm goes from the pre-grasp ``q_from`` back to the tracking
         pose along the joint line the approach came (fingers open), and the perception takes one new frame.
         Returns its grasps and the earlier ``candidates`` (moved with the target's centre estimate, which
-        the failed grasp may have nudged), ranked together, and the new centre estimate; the earlier ones
-        alone when the new frame gives nothing."""
+        the failed grasp may have nudged), ranked together (the earlier ones alone when the new frame gives
+        nothing), the new centre estimate and that move (world, (3,))."""
         from quadwbg_ms.perception import PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs
         from quadwbg_ms.robot import spec
@@ -339,8 +339,9 @@ class OracleTrialRunner(BasePlacement):
             self._remember(frame, base)
         except PerceptionError as exc:
             logger.info("perception step after backing out failed: %s", exc)
-            return candidates, centre
+            return candidates, centre, torch.zeros(3, dtype=DT)
         grasps_world, _, centre_now = self._grasps_world()
+        shift = torch.zeros(3, dtype=DT)
         if centre_now is not None and centre is not None:
             shift = centre_now - centre
             candidates = candidates.clone()
@@ -351,7 +352,7 @@ class OracleTrialRunner(BasePlacement):
                 self._seen_grasps = (seen, self._seen_grasps[1])
         centre = centre if centre_now is None else centre_now
         pool = candidates if grasps_world is None else torch.cat([grasps_world, candidates])[: self.cfg.max_pool]
-        return self._rank(pool, base, centre)[0], centre
+        return self._rank(pool, base, centre)[0], centre, shift
 
     def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None,
                centre: torch.Tensor | None = None) -> dict:
@@ -397,7 +398,8 @@ class OracleTrialRunner(BasePlacement):
             if not bool(ex.retreated[0]) or attempt + 1 >= self.cfg.grasp_attempts:
                 break
             failed.append(expanded[k, :3, 3])
-            candidates, centre = self._redetect(u, ex.q_cmd[0], candidates, centre)
+            candidates, centre, shift = self._redetect(u, ex.q_cmd[0], candidates, centre)
+            failed = [f + shift for f in failed]  # the grasps backed out of move with the target too
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
         return dict(record, **result, grasp_attempts=len(openings), opening_after_close_m=openings,
                     regrasp_stopped_by=stop, seconds=time.perf_counter() - t0)
