@@ -58,9 +58,18 @@ class Frame:
     """Depth of the IR-left camera in metres (0 = invalid), when it comes from elsewhere (the
     D415's own depth, or a simulator's ideal depth for ablations); None: stereo-match the IR pair.
     Shape: (H, W)."""
+    gravity_base: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    """Gravity's direction in the robot body frame (unit; the body's IMU): the perception's "down".
+    The default is a level body; a body pitched 0.4 rad to reach a table (the oracle's and GORM's
+    bases) otherwise tilts every height the perception measures by as much. Shape: (3,)."""
 
     def __post_init__(self) -> None:
         self.validate()
+
+    @property
+    def down_cam(self) -> np.ndarray:
+        """Gravity's direction in the depth camera frame (unit). Shape: (3,)."""
+        return self.T_base_from_cam[:3, :3].T @ np.asarray(self.gravity_base, dtype=float)
 
     @property
     def depth_shape(self) -> tuple[int, int]:
@@ -92,6 +101,9 @@ class Frame:
         _check_transform("T_base_from_cam", self.T_base_from_cam)
         if not (np.isfinite(self.baseline_m) and self.baseline_m > 0):
             raise InvalidFrameError(f"baseline_m must be positive, got {self.baseline_m}")
+        g = np.asarray(self.gravity_base, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)) or abs(float(np.linalg.norm(g)) - 1.0) > 1e-3:
+            raise InvalidFrameError(f"gravity_base must be a finite unit 3-vector, got {self.gravity_base!r}")
         if self.depth_m is not None:
             depth = np.asarray(self.depth_m)
             if depth.shape != self.ir_left.shape[:2] or not np.all(np.isfinite(depth)):

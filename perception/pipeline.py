@@ -96,6 +96,10 @@ class PerceptionConfig:
     """Stereo depth with gravity known: when the target cloud is the support seen through the
     target (a glass), grasp the solid of revolution that the mask's silhouette gives over the
     support plane instead (:mod:`~quadwbg_ms.perception.silhouette`)."""
+    robust_support: bool = True
+    """The see-through tests measure heights from the support's densest height near the target's
+    lowest point (:func:`~quadwbg_ms.perception.silhouette.support_height` with the target's points);
+    False: from the median height of the scene around the target (before session 14)."""
     silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
     """See-through test and silhouette solid."""
     level_edges_on_silhouette: bool = False
@@ -346,7 +350,7 @@ class Perception:
         self.last_see_through = False
         t0 = time.perf_counter()
         target_depth = depth
-        up = frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        up = -frame.down_cam
         if c.complete_target_depth and frame.depth_m is None:
             target_depth = drop_detached_depth(depth, frame.K_ir, mask) if c.detach_before_completion else depth
             faces = c.face_planes if c.fill_from_faces and c.use_gravity else None
@@ -359,7 +363,7 @@ class Perception:
                 pass
         else:
             stereo = frame.depth_m is None
-            down = frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, -1.0]) if c.use_gravity else None
+            down = frame.down_cam if c.use_gravity else None
             fallback = c.see_through_fallback and stereo and down is not None
             try:
                 obj = masked_cloud(target_depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
@@ -400,7 +404,7 @@ class Perception:
         opaque (``valid_share``: the share of the mask's pixels with raw stereo depth, see
         :func:`~quadwbg_ms.perception.silhouette.looks_opaque`)."""
         sc = self.config.silhouette
-        h_support = support_height(scene, up)
+        h_support = support_height(scene, up, obj if self.config.robust_support else None)
         if h_support is None or looks_opaque(obj, valid_share, up, h_support, sc):
             return obj
         profile = silhouette_height(mask, K, up, h_support, sc)

@@ -76,12 +76,29 @@ class SilhouetteConfig:
     """Height above the support of a "raised" point."""
 
 
-def support_height(scene_points: np.ndarray, up: np.ndarray) -> float | None:
-    """Height (along ``up``, camera at 0) of the support around the target: the median of the
-    scene points' heights, None with fewer than 20 points. Shape: (S, 3), (3,) -> float."""
+def support_height(scene_points: np.ndarray, up: np.ndarray, target_points: np.ndarray | None = None
+                   ) -> float | None:
+    """Height (along ``up``, camera at 0) of the support around the target, None with fewer than 20
+    scene points. With the target's points given (and any): the densest height among the scene points
+    at most 2 cm above the target's lowest point, its 2nd percentile (:func:`~.support_plane.estimate_support`,
+    where it has enough of them); else the median of the scene points' heights. The median is not the support where
+    much of the scene is not: around an 18 cm bowl on the 0.75 m table it lay 5 cm above the table top
+    (the scene region spans the table, the floor beyond it and the robot), so the whole bowl counted as
+    on the support, "see-through", and was replaced by its silhouette solid.
+    Shape: (S, 3), (3,), (N, 3) -> float."""
     if scene_points is None or len(scene_points) < 20:
         return None
-    return float(np.median(np.asarray(scene_points) @ up))
+    u = np.asarray(up, float) / np.linalg.norm(up)
+    scene_up = np.asarray(scene_points) @ u
+    if target_points is not None and len(target_points):
+        from .support_plane import estimate_support
+
+        target_up = np.asarray(target_points) @ u
+        low = np.quantile(target_up, 0.02)  # stray points under the target (mask edges) do not set its bottom
+        level = estimate_support(target_up[target_up >= low], scene_up)
+        if level.robust:
+            return level.height_m
+    return float(np.median(scene_up))
 
 
 def height_above_support(points: np.ndarray, up: np.ndarray, h_support: float) -> np.ndarray:

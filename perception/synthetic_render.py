@@ -254,5 +254,6 @@ def render_view(scene: Scene, rig: SyntheticRig, T_world_from_irleft: np.ndarray
     T_base = np.eye(4) if T_world_from_base is None else T_world_from_base
     frame = Frame(rgb=rgb, ir_left=ir_left, ir_right=ir_right, K_ir=rig.K, K_rgb=rig.K,
                   T_rgb_from_irleft=rig.T_rgb_from_irleft,
-                  T_base_from_cam=invert_transform(T_base) @ T_world_from_irleft, baseline_m=rig.baseline_m)
+                  T_base_from_cam=invert_transform(T_base) @ T_world_from_irleft, baseline_m=rig.baseline_m,
+                  gravity_base=T_base[:3, :3].T @ np.array([0.0, 0.0, -1.0]))
     return SyntheticView(frame, depth.reshape(rig.height, rig.width), seg, seg_rgb, T_world_from_irleft)

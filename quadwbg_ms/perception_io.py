@@ -49,6 +49,7 @@ def frame_from_obs(obs: dict, env_idx: int = 0, world_from_base: np.ndarray | No
         T_base_from_cam=base_from_world @ world_from_ir,
         baseline_m=baseline,
         depth_m=depth,
+        gravity_base=base_from_world[:3, :3] @ np.array([0.0, 0.0, -1.0]),  # the body's IMU
     )
 
 
