@@ -111,8 +111,15 @@ class PerceptionConfig:
     object_id: int = 0
     """Written into the grasps' ``object_id`` column."""
     use_gravity: bool = True
-    """Add top-down grasp candidates along the base frame's -z (``Frame.T_base_from_cam``; the
-    body frame of a standing robot, the world in the grasp evaluation)."""
+    """Use gravity (see ``gravity_source``): top-down grasp candidates, the support estimate, level tops,
+    the see-through tests."""
+    gravity_source: str = "body_z"
+    """``body_z``: the body frame's -z (``Frame.T_base_from_cam``; exact for a level body, tilted by the
+    body's pitch otherwise); ``imu``: ``Frame.gravity_base`` (the world's down also on a pitched body).
+    ``body_z`` stays the default: on the oracle's table trials (bodies pitched up to 0.4 rad) ``imu`` did
+    worse (session 14: Cup 13 of 15 against 15, Square Box 9 against 12; it fixed a flat bowl and a
+    gelatin box that got no grasp), because the top-down candidates then come straight down, out of the
+    arm's reach from a standing body, where the pitch had leant them towards it."""
 
 
 @dataclass
@@ -350,7 +357,7 @@ class Perception:
         self.last_see_through = False
         t0 = time.perf_counter()
         target_depth = depth
-        up = -frame.down_cam
+        up = -self._down(frame)
         if c.complete_target_depth and frame.depth_m is None:
             target_depth = drop_detached_depth(depth, frame.K_ir, mask) if c.detach_before_completion else depth
             faces = c.face_planes if c.fill_from_faces and c.use_gravity else None
@@ -363,7 +370,7 @@ class Perception:
                 pass
         else:
             stereo = frame.depth_m is None
-            down = frame.down_cam if c.use_gravity else None
+            down = self._down(frame) if c.use_gravity else None
             fallback = c.see_through_fallback and stereo and down is not None
             try:
                 obj = masked_cloud(target_depth, frame.K_ir, mask, c.min_cloud_points, c.mask_erode_px)
@@ -394,6 +401,14 @@ class Perception:
         timings["grasps"] = 1e3 * (time.perf_counter() - t0)
         self.last_output = PerceptionOutput(mask, grasps, depth, rgb_ir, obj, timings)
         return mask, grasps
+
+    def _down(self, frame: Frame) -> np.ndarray:
+        """Gravity's direction in the depth camera frame (see :attr:`PerceptionConfig.gravity_source`)."""
+        if self.config.gravity_source == "imu":
+            return frame.down_cam
+        if self.config.gravity_source != "body_z":
+            raise ValueError(f"gravity_source must be 'body_z' or 'imu', got {self.config.gravity_source!r}")
+        return frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, -1.0])
 
     def _see_through(self, obj: np.ndarray, scene: np.ndarray, mask: np.ndarray, K: np.ndarray,
                      up: np.ndarray, valid_share: float = 0.0) -> np.ndarray:

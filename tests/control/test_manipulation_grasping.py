@@ -265,7 +265,8 @@ def test_integral_correction_removes_a_steady_sag(planner):
 def test_an_empty_close_backs_out_to_the_pre_grasp(planner):
     """Fingers closed to 1 mm on a grasp expecting 30 mm between the pads: no lift; the gripper opens and
     the hand backs out along the approach, then the env fails as missed with ``retreated`` set. A close
-    that stops at the expected width, or one with no expected width, lifts as before."""
+    that stops at the expected width, at 7 mm (above ``empty_close_max_m``), or one with no expected
+    width, lifts as before."""
     g = _grasp([0.6, 0.0, 0.30])[None]
     width = torch.tensor([0.03], dtype=DT)
     ex, stages, _, q, fingers = _run_executor(planner, g, lambda k: _base(), lambda ex: torch.tensor([True]),
@@ -279,7 +280,7 @@ def test_an_empty_close_backs_out_to_the_pre_grasp(planner):
     # the hand ended at the pre-grasp: back along the approach (+z here) by pre_grasp_m, not lifted
     tcp = _base()[0] @ planner.chain.fk(q)[0]
     assert float(tcp[2, 3] - g[0, 2, 3]) == pytest.approx(planner.config.pre_grasp_m, abs=5e-3)
-    for expected, opening in ((width, 0.029), (None, 0.001)):
+    for expected, opening in ((width, 0.029), (width, 0.007), (None, 0.001)):  # 0.007: a cup rim's close
         ex, stages, *_ = _run_executor(planner, g, lambda k: _base(), lambda ex: torch.tensor([True]),
                                        expected_width_m=expected,
                                        opening_fn=lambda ex, o=opening: torch.tensor([o], dtype=DT))

@@ -92,6 +92,9 @@ class ExecutorConfig:
     on an edge: the hand backs out (``RETREAT``) instead of lifting. Two drills on the 0.75 m table had
     closed to 1-2 mm on 28-34 mm handles, pinching an edge between the fingertips, and slipped in the lift.
     0 (or no widths given): off."""
+    empty_close_max_m: float = 0.004
+    """... and below this opening (m): a cup's rim held across its 3-4 mm wall closes at about 7 mm, 0.2-0.25
+    of the detector's width there (the seen inner wall widens it), and was taken for an empty close."""
     retreat_speed_m_s: float = 0.1
     """TCP speed backing out along the approach (m/s)."""
     integral_gain: float = 0.1
@@ -323,7 +326,8 @@ class GraspExecutor:
             opening_m = opening_m.to(self.progress)
             self.opening_after_close_m[closed] = opening_m[closed]
             if c.empty_close_ratio > 0:  # NaN widths compare False: no check
-                empty = closed & (opening_m < c.empty_close_ratio * self.expected_width_m)
+                empty = closed & (opening_m < c.empty_close_ratio * self.expected_width_m) & \
+                    (opening_m < c.empty_close_max_m)
         self._enter(closed & ~empty, Stage.LIFT)
         self._enter(empty, Stage.RETREAT)
         back = st == int(Stage.RETREAT)
