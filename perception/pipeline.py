@@ -96,10 +96,12 @@ class PerceptionConfig:
     """Stereo depth with gravity known: when the target cloud is the support seen through the
     target (a glass), grasp the solid of revolution that the mask's silhouette gives over the
     support plane instead (:mod:`~quadwbg_ms.perception.silhouette`)."""
-    robust_support: bool = True
+    robust_support: bool = False
     """The see-through tests measure heights from the support's densest height near the target's
     lowest point (:func:`~quadwbg_ms.perception.silhouette.support_height` with the target's points);
-    False: from the median height of the scene around the target (before session 14)."""
+    False (the default): from the median height of the scene around the target. With ``imu`` gravity it
+    fixed a flat bowl on the table that the median had put 5 cm under; with the default ``body_z`` it cost
+    the pudding and jello boxes on the table 3 of 15 trials (session 14), so it is off."""
     silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
     """See-through test and silhouette solid."""
     level_edges_on_silhouette: bool = False
