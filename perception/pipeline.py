@@ -119,9 +119,9 @@ class PerceptionConfig:
     """``body_z``: the body frame's -z (``Frame.T_base_from_cam``; exact for a level body, tilted by the
     body's pitch otherwise); ``imu``: ``Frame.gravity_base`` (the world's down also on a pitched body).
     ``body_z`` stays the default: on the oracle's table trials (bodies pitched up to 0.4 rad) ``imu`` did
-    worse (session 14: Cup 13 of 15 against 15, Square Box 9 against 12; it fixed a flat bowl and a
-    gelatin box that got no grasp), because the top-down candidates then come straight down, out of the
-    arm's reach from a standing body, where the pitch had leant them towards it."""
+    worse on cups (session 14: Cup 13 of 15 against 15; it fixed a flat bowl and a gelatin box that got
+    no grasp); not traced (the top-down candidates then come straight down, where the pitch had leant
+    them towards the robot)."""
 
 
 @dataclass
