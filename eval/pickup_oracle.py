@@ -316,9 +316,10 @@ class OracleTrialRunner(BasePlacement):
             candidates = with_deeper_copies(candidates, centre, self.cfg.push_in_m)
         return torch.cat([clear(candidates)] + backed + [clear(tilted)])
 
-    def _redetect(self, u, q_from: torch.Tensor, candidates: torch.Tensor, centre: torch.Tensor | None):
-        """After backing out of a grasp: the arm goes from the pre-grasp ``q_from`` back to the tracking
-        pose along the joint line the approach came (fingers open), and the perception takes one new frame.
+    def _redetect(self, u, ex, candidates: torch.Tensor, centre: torch.Tensor | None):
+        """After executor ``ex`` backed out of a grasp: the arm goes from the pre-grasp back to the tracking
+        pose along the joint line the approach came, at the approach's joint speed (fingers open), and the
+        perception takes one new frame.
         Returns its grasps and the earlier ``candidates`` (moved with the target's centre estimate, which
         the failed grasp may have nudged), ranked together (the earlier ones alone when the new frame gives
         nothing), the new centre estimate and that move (world, (3,))."""
@@ -327,8 +328,9 @@ class OracleTrialRunner(BasePlacement):
         from quadwbg_ms.robot import spec
 
         q_to = self.q_cmd[0]
-        q_from = q_from.to(q_to)
-        n = max(1, math.ceil(float((q_to - q_from).abs().max()) / (1.2 * 0.02)))  # the approach's joint speed
+        q_from = ex.q_cmd[0].to(q_to)
+        step_rad = ex.config.max_joint_speed_rad_s * ex.config.control_dt_s
+        n = max(1, math.ceil(float((q_to - q_from).abs().max()) / step_rad))
         for i in range(1, n + 1 + self.cfg.settle_steps):
             self._send(u, q_from + (q_to - q_from) * min(1.0, i / n), spec.GRIPPER.max_opening_m / 2)
         obs = u.get_obs()
@@ -398,7 +400,7 @@ class OracleTrialRunner(BasePlacement):
             if not bool(ex.retreated[0]) or attempt + 1 >= self.cfg.grasp_attempts:
                 break
             failed.append(expanded[k, :3, 3])
-            candidates, centre, shift = self._redetect(u, ex.q_cmd[0], candidates, centre)
+            candidates, centre, shift = self._redetect(u, ex, candidates, centre)
             failed = [f + shift for f in failed]  # the grasps backed out of move with the target too
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
         return dict(record, **result, grasp_attempts=len(openings), opening_after_close_m=openings,

@@ -26,9 +26,10 @@ class PickupOracleConfig:
     grasp_attempts: int = 2
     """Grasps executed at most per placement: when the gripper closes on nothing or on an edge (the
     executor's empty-close check, ``ExecutorConfig.empty_close_ratio``, against the detector's width less
-    its margins) the hand backs out to the pre-grasp and the next feasible candidate at least
-    ``regrasp_shift_m`` away is planned from there (the object may have been nudged; no new detection).
-    1: one grasp, as before."""
+    its margins) the hand backs out to the pre-grasp, the arm returns to the tracking pose, one new
+    detection is pooled with the earlier grasps (moved with the target's centre estimate: the object may
+    have been nudged), and the best feasible grasp at least ``regrasp_shift_m`` from the ones backed out of
+    is executed. 1: one grasp, as before."""
     regrasp_shift_m: float = 0.02
     """Smallest TCP distance of the next attempt's grasp from the one backed out of (m)."""
     max_pool: int = 24

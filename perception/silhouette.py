@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import rays_through
+from .support_plane import estimate_support
 
 __all__ = ["SilhouetteConfig", "support_height", "height_above_support", "looks_opaque", "looks_see_through",
            "silhouette_height", "silhouette_solid", "inside_silhouette_solid", "solid_from_profile"]
@@ -91,8 +92,6 @@ def support_height(scene_points: np.ndarray, up: np.ndarray, target_points: np.n
     u = np.asarray(up, float) / np.linalg.norm(up)
     scene_up = np.asarray(scene_points) @ u
     if target_points is not None and len(target_points):
-        from .support_plane import estimate_support
-
         target_up = np.asarray(target_points) @ u
         low = np.quantile(target_up, 0.02)  # stray points under the target (mask edges) do not set its bottom
         level = estimate_support(target_up[target_up >= low], scene_up)

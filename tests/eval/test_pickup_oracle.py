@@ -396,7 +396,7 @@ def test_a_grasp_backed_out_of_is_followed_by_the_best_feasible_one_away_from_it
             started.append((grasp_world.clone(), expected_width_m.clone()))
 
     runner._executor_cls = FakeExecutor
-    runner._redetect = lambda u, q_from, cands, centre: (cands, centre, torch.zeros(3, dtype=DT))
+    runner._redetect = lambda u, ex, cands, centre: (cands, centre, torch.zeros(3, dtype=DT))
     outcomes = iter(["missed", "success"])
     u = SimpleNamespace(base_pose=SimpleNamespace(raw_pose=torch.tensor([[0.0, 0, 0, 1, 0, 0, 0]])))
     with pytest.MonkeyPatch.context() as mp:

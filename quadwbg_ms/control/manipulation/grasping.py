@@ -18,7 +18,8 @@ to the body's small motions while it stands. Stages per env:
               ``lift_ik``);
 ``HOLD``      stays at the lifted pose (``done`` after ``hold_steps``);
 ``RETREAT``   after a close on nothing or on an edge (the measured opening below
-              ``empty_close_ratio`` of the grasp's expected width, where both are given): the
+              ``empty_close_ratio`` of the grasp's expected width, where both are given, and
+              below ``empty_close_max_m``): the
               gripper opens and the TCP backs out along the approach to the pre-grasp, then the env
               is ``FAILED`` with :attr:`GraspFailure.MISSED` and :attr:`GraspExecutor.retreated` set,
               so that the caller may start another grasp from there.
@@ -89,8 +90,8 @@ class ExecutorConfig:
     empty_close_ratio: float = 0.25
     """After the close, a measured opening below this fraction of the grasp's expected width (the target's
     extent between the pads, :meth:`GraspExecutor.start`'s ``expected_width_m``) is a close on nothing or
-    on an edge: the hand backs out (``RETREAT``) instead of lifting. Two drills on the 0.75 m table had
-    closed to 1-2 mm on 28-34 mm handles, pinching an edge between the fingertips, and slipped in the lift.
+    on an edge: the hand backs out (``RETREAT``) instead of lifting. Three drills on the 0.75 m table had
+    closed to 0.9-2.7 mm on 28-42 mm handles, pinching an edge between the pads, and slipped in the lift.
     0 (or no widths given): off."""
     empty_close_max_m: float = 0.004
     """... and below this opening (m): a cup's rim held across its 3-4 mm wall closes at about 7 mm, 0.2-0.25
