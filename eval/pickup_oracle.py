@@ -310,7 +310,8 @@ class OracleTrialRunner(BasePlacement):
             if self.cfg.palm_margin_m < 0 or len(grasps) == 0:
                 return grasps
             return with_palm_clearance(grasps, self._cloud_world, self.cfg.palm_margin_m,
-                                       self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m)
+                                       self.cfg.palm_max_backoff_m, self.cfg.finger_margin_m,
+                                       self.cfg.palm_min_held_share)
 
         if centre is not None:
             candidates = with_deeper_copies(candidates, centre, self.cfg.push_in_m)

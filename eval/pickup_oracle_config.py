@@ -64,6 +64,11 @@ class PickupOracleConfig:
     finger_margin_m: float = 0.01
     """With the palm's clearance, seen target points this close ahead of an open finger's tip also back the
     candidate off (a bowl's inside bottom under the inner finger of a rim grasp); 0: the palm only."""
+    palm_min_held_share: float = 0.5
+    """A candidate backed off for the palm's clearance keeps its back-off only if at least this share of the
+    seen target points between its open pads stay there (:func:`with_palm_clearance`); otherwise it goes to the
+    end unmoved. A drill's motor body or battery ahead of the palm backed grasps 2 cm off the handle's corner,
+    and the pads closed on its edge (0.9-2.7 mm). 0: off."""
     back_off_m: tuple[float, ...] = (0.015, 0.03)
     """Back-offs along the approach of the extra, shallower copies of the candidates (m)."""
     tilt_rad: tuple[float, ...] = (0.6, -0.6)

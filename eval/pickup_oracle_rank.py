@@ -138,18 +138,39 @@ def palm_clearance_backoff(candidates: torch.Tensor, cloud_world: torch.Tensor, 
     return torch.where(need > max_backoff_m, torch.full_like(need, float("inf")), need)
 
 
+def points_between_pads(candidates: torch.Tensor, cloud_world: torch.Tensor) -> torch.Tensor:
+    """Seen target points between the open pads of each candidate: along the approach over the pads' length
+    (from their tips back), across the full opening, within the pads' width. Shape: (K, 4, 4), (N, 3) -> (K,)"""
+    from quadwbg_ms.robot import spec
+
+    g = spec.GRIPPER
+    tip = g.fingertip_beyond_tcp_m
+    rel = (cloud_world[None, :, :] - candidates[:, None, :3, 3]) @ candidates[:, :3, :3]
+    x, y, z = rel.unbind(-1)
+    inside = (x > tip - g.finger_size_m[0]) & (x < tip) & (y.abs() < g.max_opening_m / 2) & \
+        (z.abs() < g.finger_size_m[2] / 2)
+    return inside.sum(-1)
+
+
 def with_palm_clearance(candidates: torch.Tensor, cloud_world: torch.Tensor | None, margin_m: float,
-                        max_backoff_m: float, finger_margin_m: float = 0.0) -> torch.Tensor:
+                        max_backoff_m: float, finger_margin_m: float = 0.0, min_held_share: float = 0.0
+                        ) -> torch.Tensor:
     """The candidates with the palm kept clear of the seen target points (:func:`palm_clearance_backoff`):
-    each backed off as far as needed, those needing more than ``max_backoff_m`` moved to the end (in their
-    order). Shape: (K, 4, 4), (N, 3) -> (K, 4, 4)."""
+    each backed off as far as needed; those needing more than ``max_backoff_m``, and those whose pads keep
+    less than ``min_held_share`` of the seen points they had between them (:func:`points_between_pads`: backed
+    off a handle's corner, the pads close on its edge or on nothing), unmoved at the end (in their order).
+    Shape: (K, 4, 4), (N, 3) -> (K, 4, 4)."""
     from quadwbg_ms.control.manipulation.planning import offset_along_approach
 
     if cloud_world is None or len(cloud_world) == 0 or len(candidates) == 0:
         return candidates
-    need = palm_clearance_backoff(candidates, cloud_world.to(candidates), margin_m, max_backoff_m, finger_margin_m)
+    cloud = cloud_world.to(candidates)
+    need = palm_clearance_backoff(candidates, cloud, margin_m, max_backoff_m, finger_margin_m)
     ok = torch.isfinite(need)
     moved = offset_along_approach(candidates, -torch.where(ok, need, torch.zeros_like(need)))
+    if min_held_share > 0:
+        before = points_between_pads(candidates, cloud)
+        ok &= points_between_pads(moved, cloud) >= min_held_share * before
     return torch.cat([moved[ok], candidates[~ok]])
 
 

@@ -143,6 +143,30 @@ def test_palm_clearance_backs_grasps_off_a_rim_under_the_palm():
     assert torch.equal(with_palm_clearance(shallow[None], None, 0.01, 0.03), shallow[None])
 
 
+def test_palm_clearance_keeps_no_back_off_that_loses_the_target():
+    """A grasp whose pads hold only an edge near their tips, with a body under the palm (a drill handle's
+    corner, the motor ahead): backing it off for the palm would leave nothing between the pads, so it goes
+    last, unmoved; a grasp on a tall wall keeps its back-off (the wall stays between the pads)."""
+    from quadwbg_ms.eval.pickup_oracle_rank import points_between_pads, with_palm_clearance
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+    edge_grasp = make_pose(down, torch.tensor([0.0, 0.0, 0.05], dtype=DT))  # tips at 0.035, palm front at 0.09
+    edge = torch.tensor([[0.0, y, 0.04] for y in (-0.01, 0.0, 0.01)], dtype=DT)  # 5 mm above the tips
+    body = torch.tensor([[0.0, 0.05, 0.095]], dtype=DT)  # 5 mm above the palm front, beside the pads
+    cloud = torch.cat([edge, body])
+    assert int(points_between_pads(edge_grasp[None], cloud)[0]) == 3
+    off = with_palm_clearance(edge_grasp[None], cloud, 0.01, 0.03)
+    assert float(off[0, 2, 3]) == pytest.approx(0.065)  # the rule off: backed off, the edge is past the tips
+    assert int(points_between_pads(off, cloud)[0]) == 0
+    wall_grasp = make_pose(down, torch.tensor([0.3, 0.0, 0.05], dtype=DT))
+    wall = torch.tensor([[0.3, 0.02, 0.002 + 0.005 * k] for k in range(14)] + [[0.3, 0.05, 0.095]], dtype=DT)
+    out = with_palm_clearance(torch.stack([edge_grasp, wall_grasp]), torch.cat([cloud, wall]), 0.01, 0.03,
+                              min_held_share=0.5)
+    assert [round(float(z), 3) for z in out[:, 2, 3]] == [0.065, 0.05]  # the wall grasp moved, the edge one last
+    assert float(out[0, 0, 3]) == pytest.approx(0.3) and float(out[1, 0, 3]) == 0.0
+
+
 def test_finger_clearance_backs_a_rim_grasp_off_the_bowls_bottom():
     """The inner finger of a bowl-rim grasp (open: its inner face 4.25 cm from the TCP) with the bowl's
     inside bottom 5 mm ahead of its tip is backed off until the tip is 1 cm clear; between the fingers
