@@ -75,6 +75,7 @@ from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig, planner_con
 from quadwbg_ms.eval.pickup_oracle_log import REASONS, summarise, validate_pickup_args, with_rules  # noqa: F401
 from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
     box_centre_xy,
+    keeps_target,
     rank_candidates,
     ring_centre_xy,
     source_widths,
@@ -301,7 +302,9 @@ class OracleTrialRunner(BasePlacement):
 
         # the same grasps backed off along the approach, tried after all of them (a grasp whose fingers
         # touch the support or the floor in the collision model may be feasible a little shallower)
+        # (only those whose pads keep the target: backed off a handle's corner, they pinch its edge)
         backed = [offset_along_approach(candidates, -d) for d in self.cfg.back_off_m]
+        backed = [b[keeps_target(b, candidates, self._cloud_world, self.cfg.palm_min_held_share)] for b in backed]
         # last: the top-down ones (and their first back-off) leaning about the closing axis
         n = self.cfg.max_candidates
         tilted = tilted_copies(torch.cat([candidates[:n]] + [b[:n] for b in backed[:1]]), self.cfg.tilt_rad)

@@ -68,7 +68,8 @@ class PickupOracleConfig:
     """A candidate backed off for the palm's clearance keeps its back-off only if at least this share of the
     seen target points between its open pads stay there (:func:`with_palm_clearance`); otherwise it goes to the
     end unmoved. A drill's motor body or battery ahead of the palm backed grasps 2 cm off the handle's corner,
-    and the pads closed on its edge (0.9-2.7 mm). 0: off."""
+    and the pads closed on its edge (0.9-2.7 mm). The ``back_off_m`` copies must keep as much, or they are
+    dropped (:func:`keeps_target`; a handle grasp backed off 3 cm pinched its corner). 0: off."""
     back_off_m: tuple[float, ...] = (0.015, 0.03)
     """Back-offs along the approach of the extra, shallower copies of the candidates (m)."""
     tilt_rad: tuple[float, ...] = (0.6, -0.6)

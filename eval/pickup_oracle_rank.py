@@ -168,10 +168,19 @@ def with_palm_clearance(candidates: torch.Tensor, cloud_world: torch.Tensor | No
     need = palm_clearance_backoff(candidates, cloud, margin_m, max_backoff_m, finger_margin_m)
     ok = torch.isfinite(need)
     moved = offset_along_approach(candidates, -torch.where(ok, need, torch.zeros_like(need)))
-    if min_held_share > 0:
-        before = points_between_pads(candidates, cloud)
-        ok &= points_between_pads(moved, cloud) >= min_held_share * before
+    ok &= keeps_target(moved, candidates, cloud, min_held_share)
     return torch.cat([moved[ok], candidates[~ok]])
+
+
+def keeps_target(moved: torch.Tensor, original: torch.Tensor, cloud_world: torch.Tensor | None,
+                 min_held_share: float) -> torch.Tensor:
+    """Whether each moved copy of a candidate keeps at least ``min_held_share`` of the seen target points its
+    original had between the open pads (:func:`points_between_pads`); all True without a cloud or with the
+    share 0. Shape: (K, 4, 4), (K, 4, 4), (N, 3) -> (K,)"""
+    if cloud_world is None or len(cloud_world) == 0 or min_held_share <= 0:
+        return torch.ones(len(moved), dtype=torch.bool)
+    cloud = cloud_world.to(moved)
+    return points_between_pads(moved, cloud) >= min_held_share * points_between_pads(original, cloud)
 
 
 def tilted_copies(candidates: torch.Tensor, tilts_rad: tuple[float, ...]) -> torch.Tensor:

@@ -147,7 +147,7 @@ def test_palm_clearance_keeps_no_back_off_that_loses_the_target():
     """A grasp whose pads hold only an edge near their tips, with a body under the palm (a drill handle's
     corner, the motor ahead): backing it off for the palm would leave nothing between the pads, so it goes
     last, unmoved; a grasp on a tall wall keeps its back-off (the wall stays between the pads)."""
-    from quadwbg_ms.eval.pickup_oracle_rank import points_between_pads, with_palm_clearance
+    from quadwbg_ms.eval.pickup_oracle_rank import keeps_target, points_between_pads, with_palm_clearance
     from quadwbg_ms.reach.so3 import make_pose
 
     down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
@@ -159,6 +159,9 @@ def test_palm_clearance_keeps_no_back_off_that_loses_the_target():
     off = with_palm_clearance(edge_grasp[None], cloud, 0.01, 0.03)
     assert float(off[0, 2, 3]) == pytest.approx(0.065)  # the rule off: backed off, the edge is past the tips
     assert int(points_between_pads(off, cloud)[0]) == 0
+    assert not bool(keeps_target(off, edge_grasp[None], cloud, 0.5)[0])  # a back-off copy like it is dropped
+    assert bool(keeps_target(off, edge_grasp[None], cloud, 0.0)[0]) and bool(keeps_target(off, edge_grasp[None],
+                                                                                           None, 0.5)[0])
     wall_grasp = make_pose(down, torch.tensor([0.3, 0.0, 0.05], dtype=DT))
     wall = torch.tensor([[0.3, 0.02, 0.002 + 0.005 * k] for k in range(14)] + [[0.3, 0.05, 0.095]], dtype=DT)
     out = with_palm_clearance(torch.stack([edge_grasp, wall_grasp]), torch.cat([cloud, wall]), 0.01, 0.03,
