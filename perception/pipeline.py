@@ -46,6 +46,9 @@ __all__ = ["PerceptionConfig", "PerceptionOutput", "Perception"]
 
 logger = logging.getLogger(__name__)
 
+GRAVITY_SOURCES = ("body_z", "imu")
+"""Values of :attr:`PerceptionConfig.gravity_source`."""
+
 
 @dataclass(frozen=True)
 class PerceptionConfig:
@@ -122,6 +125,11 @@ class PerceptionConfig:
     worse on cups (session 14: Cup 13 of 15 against 15; it fixed a flat bowl and a gelatin box that got
     no grasp); not traced (the top-down candidates then come straight down, where the pitch had leant
     them towards the robot)."""
+
+    def __post_init__(self) -> None:
+        if self.gravity_source not in GRAVITY_SOURCES:
+            raise ValueError(f"gravity_source must be one of {', '.join(map(repr, GRAVITY_SOURCES))}, "
+                             f"got {self.gravity_source!r}")
 
 
 @dataclass
@@ -408,8 +416,6 @@ class Perception:
         """Gravity's direction in the depth camera frame (see :attr:`PerceptionConfig.gravity_source`)."""
         if self.config.gravity_source == "imu":
             return frame.down_cam
-        if self.config.gravity_source != "body_z":
-            raise ValueError(f"gravity_source must be 'body_z' or 'imu', got {self.config.gravity_source!r}")
         return frame.T_base_from_cam[:3, :3].T @ np.array([0.0, 0.0, -1.0])
 
     def _see_through(self, obj: np.ndarray, scene: np.ndarray, mask: np.ndarray, K: np.ndarray,

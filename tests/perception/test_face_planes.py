@@ -233,3 +233,10 @@ def test_gravity_comes_from_the_body_s_imu_not_its_z_axis(rig, front_pose):
     assert tilted.last_output.object_points.shape != clouds[1].shape
     with pytest.raises(Exception, match="gravity_base"):
         Frame(**{**view.frame.__dict__, "gravity_base": np.array([0.0, 0.0, -2.0])})
+
+
+def test_unknown_gravity_source_fails_when_the_config_is_made():
+    from quadwbg_ms.perception import PerceptionConfig
+
+    with pytest.raises(ValueError, match="gravity_source must be one of 'body_z', 'imu'"):
+        PerceptionConfig(gravity_source="accelerometer")
