@@ -132,7 +132,9 @@ class OracleTrialRunner(BasePlacement):
         from quadwbg_ms.control.manipulation import GraspFailure
 
         t0 = time.perf_counter()
-        env.reset(seed=seed)
+        # a fresh scene each trial: reset alone keeps some physics state of the trial before, and the same
+        # seed then gave another outcome after another trial (bowl_flat 107 after 103 on the table)
+        env.reset(seed=seed, options=dict(reconfigure=True))
         u = env.unwrapped
         record = dict(seed=seed, object=u.object_instance[0], height_m=height_m)
         gen = torch.Generator().manual_seed(seed)

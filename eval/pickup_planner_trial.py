@@ -265,7 +265,9 @@ class PlannerTrialRunner(OracleTrialRunner):
         from quadwbg_ms.robot import spec
 
         c = self.cfg
-        env.reset(seed=seed)
+        # a fresh scene each trial: reset alone keeps some physics state of the trial before, and the same
+        # seed then gave another outcome after another trial (bowl_flat 107 after 103 on the table)
+        env.reset(seed=seed, options=dict(reconfigure=True))
         u = env.unwrapped
         record = dict(seed=seed, object=u.object_instance[0], height_m=height_m, planner=self.planner_name)
         record["object_settle_steps"] = self.settle_object(u) if c.settle_object else 0

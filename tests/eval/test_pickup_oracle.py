@@ -82,7 +82,7 @@ def test_earlier_placements_list_only_the_attempts_before_the_result():
     runner = object.__new__(OracleTrialRunner)
     runner.cfg = PickupOracleConfig(max_placements=2)
     u = SimpleNamespace(object_instance=["apple"])
-    env = SimpleNamespace(reset=lambda seed: None, unwrapped=u)
+    env = SimpleNamespace(reset=lambda seed, options=None: None, unwrapped=u)
     base = torch.eye(4, dtype=DT)[None]
     runner.settle_object = lambda u: 100
     runner.base_choices = lambda u, h, gen, supports: [dict(base=base)]
