@@ -69,6 +69,7 @@ from quadwbg_ms.eval.pickup_oracle_base import (  # noqa: F401  (re-exported: th
     _step,
     _support_boxes,
     oracle_variants,
+    reset_fresh,
     run_executor,
 )
 from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig, planner_config
@@ -132,9 +133,7 @@ class OracleTrialRunner(BasePlacement):
         from quadwbg_ms.control.manipulation import GraspFailure
 
         t0 = time.perf_counter()
-        # a fresh scene each trial: reset alone keeps some physics state of the trial before, and the same
-        # seed then gave another outcome after another trial (bowl_flat 107 after 103 on the table)
-        env.reset(seed=seed, options=dict(reconfigure=True))
+        reset_fresh(env, seed)
         u = env.unwrapped
         record = dict(seed=seed, object=u.object_instance[0], height_m=height_m)
         gen = torch.Generator().manual_seed(seed)

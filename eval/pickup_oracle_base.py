@@ -38,6 +38,13 @@ def _support_boxes(u, height_m: float):
     return SupportBoxes(pose, half, torch.ones(1, 1, dtype=torch.bool))
 
 
+def reset_fresh(env, seed: int) -> None:
+    """Reset ``env`` for a trial with ``seed`` in a freshly built scene (``reconfigure=True``): a plain reset
+    kept some physics state of the trial before, and a seed's outcome depended on the trials run before it
+    in the same env (bowl_flat seed 107 on the table: a success alone, ``unreachable`` after seed 103)."""
+    env.reset(seed=seed, options=dict(reconfigure=True))
+
+
 def _step(u, legs: torch.Tensor, arm: torch.Tensor, fingers: float) -> None:
     """One env step without rendering observations."""
     from quadwbg_ms.tasks.base import step_without_obs

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from quadwbg_ms.eval.pickup_oracle import DT, OracleTrialRunner, _pose_from_raw, _support_boxes
-from quadwbg_ms.eval.pickup_oracle_base import settle_until_still
+from quadwbg_ms.eval.pickup_oracle_base import reset_fresh, settle_until_still
 from quadwbg_ms.eval.pickup_planner import PickupPlannerConfig, top_down_target
 from quadwbg_ms.eval.pickup_reacquire import TargetAnchor
 
@@ -265,9 +265,7 @@ class PlannerTrialRunner(OracleTrialRunner):
         from quadwbg_ms.robot import spec
 
         c = self.cfg
-        # a fresh scene each trial: reset alone keeps some physics state of the trial before, and the same
-        # seed then gave another outcome after another trial (bowl_flat 107 after 103 on the table)
-        env.reset(seed=seed, options=dict(reconfigure=True))
+        reset_fresh(env, seed)
         u = env.unwrapped
         record = dict(seed=seed, object=u.object_instance[0], height_m=height_m, planner=self.planner_name)
         record["object_settle_steps"] = self.settle_object(u) if c.settle_object else 0
