@@ -199,7 +199,7 @@ class BasePlacement:
         variants is taken; otherwise the next target is tried and the best seen is kept, with the other
         targets' standable candidates after its own (unchecked, for :meth:`_next_base`: a thin box's
         top-centre target on the table had a single standable candidate, and no second view)."""
-        from quadwbg_ms.reach import GORM
+        from quadwbg_ms.reach import GORM, GORMConfig
 
         centre = u.object_centre().cpu().to(DT)
         base_now = _pose_from_raw(u.base_pose.raw_pose.cpu())
@@ -208,7 +208,8 @@ class BasePlacement:
         tilt = self.cfg.base_tilt_rad
         for name, target in _oracle_targets(centre[0], base_now[0, :3, 3], float(u.object_half_height_m[0]),
                                             _rim_radius_m(u), tilt):
-            gorm = GORM.build(target[None], self.rm, supports, generator=generator)
+            gorm = GORM.build(target[None], self.rm, supports, generator=generator,
+                              config=GORMConfig(ik_fallback_below=self.cfg.gorm_ik_fallback_below))
             if int(gorm.num_valid[0]) == 0:
                 continue
             world = gorm.candidates_world()[0].to(DT)  # (K, 4, 4)

@@ -91,6 +91,9 @@ class PickupOracleConfig:
     (:meth:`PickUpEnv.record_rest_height`)."""
     min_object_settle_steps: int = 100
     """Fewest env steps of that wait: an upright lemon can sit still for 10 steps before it tips over."""
+    gorm_ik_fallback_below: int = 0
+    """``GORMConfig.ik_fallback_below`` of the base choice's GORM builds: an oracle target with fewer
+    feasible candidates also takes the proposals (RM >= 0.2) that IK verifies (0: the paper's filters only)."""
     base_check_candidates: int = 24
     """Standable GORM candidates (nearest first) on which the planner checks the oracle grasp and its
     yaw variants; the base is the nearest with the most plannable variants (0: the nearest, unchecked)."""

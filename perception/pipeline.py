@@ -103,8 +103,9 @@ class PerceptionConfig:
     """The see-through tests measure heights from the support's densest height near the target's
     lowest point (:func:`~quadwbg_ms.perception.silhouette.support_height` with the target's points);
     False (the default): from the median height of the scene around the target. With ``imu`` gravity it
-    fixed a flat bowl on the table that the median had put 5 cm under; with the default ``body_z`` it cost
-    the pudding and jello boxes on the table 3 of 15 trials (session 14), so it is off."""
+    fixed a flat bowl on the table that the median had put 5 cm under; with ``body_z`` (then the default) it
+    cost the pudding and jello boxes on the table 3 of 15 trials (session 14), so it is off (not rerun
+    with ``imu``)."""
     silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
     """See-through test and silhouette solid."""
     level_edges_on_silhouette: bool = False
@@ -118,13 +119,13 @@ class PerceptionConfig:
     use_gravity: bool = True
     """Use gravity (see ``gravity_source``): top-down grasp candidates, the support estimate, level tops,
     the see-through tests."""
-    gravity_source: str = "body_z"
-    """``body_z``: the body frame's -z (``Frame.T_base_from_cam``; exact for a level body, tilted by the
-    body's pitch otherwise); ``imu``: ``Frame.gravity_base`` (the world's down also on a pitched body).
-    ``body_z`` stays the default: on the oracle's table trials (bodies pitched up to 0.4 rad) ``imu`` did
-    worse on cups (session 14: Cup 13 of 15 against 15; it fixed a flat bowl and a gelatin box that got
-    no grasp); not traced (the top-down candidates then come straight down, where the pitch had leant
-    them towards the robot)."""
+    gravity_source: str = "imu"
+    """``imu`` (the default): ``Frame.gravity_base`` (the world's down also on a pitched body);
+    ``body_z``: the body frame's -z (``Frame.T_base_from_cam``; exact for a level body, tilted by the
+    body's pitch otherwise). On the floor the oracle's bases pitch the body up to 0.4 rad nose down; with
+    ``body_z`` the detector then took closing lines tilted by as much for level ones, and a flat box's
+    pads closed one above the other (session 16: Square Box on the floor 26 of 30 with ``body_z``, 29
+    with ``imu``)."""
 
     def __post_init__(self) -> None:
         if self.gravity_source not in GRAVITY_SOURCES:

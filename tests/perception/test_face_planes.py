@@ -206,8 +206,8 @@ def test_pipeline_adds_the_far_top_edge_on_a_rendered_box(rig, front_pose):
 
 def test_gravity_comes_from_the_body_s_imu_not_its_z_axis(rig, front_pose):
     """The same render with the body pitched 0.4 rad (a GORM base reaching a table): with
-    ``gravity_source="imu"`` the frame's gravity is the world's, so the far top edge lands on the box top
-    at the same world points; the body's own -z (the default, ``body_z``) tilts every height by 0.4 rad
+    ``gravity_source="imu"`` (the default) the frame's gravity is the world's, so the far top edge lands on
+    the box top at the same world points; the body's own -z (``body_z``) tilts every height by 0.4 rad
     and gives another cloud."""
     from quadwbg_ms.perception import Annotation, Perception, PerceptionConfig
     from quadwbg_ms.perception.frame import Frame
@@ -223,12 +223,12 @@ def test_gravity_comes_from_the_body_s_imu_not_its_z_axis(rig, front_pose):
         view = render_view(tabletop_scene("box"), rig, front_pose, seed=0, T_world_from_base=base)
         np.testing.assert_allclose(view.frame.T_base_from_cam[:3, :3] @ view.frame.down_cam, (
             np.eye(3) if base is None else base[:3, :3].T) @ [0.0, 0.0, -1.0], atol=1e-9)
-        p = Perception(PerceptionConfig(gravity_source="imu"))
+        p = Perception()
         p.reset(view.frame, Annotation.from_mask(view.seg_gt_rgb == TARGET_ID))
         world = (np.eye(4) if base is None else base) @ view.frame.T_base_from_cam
         clouds.append(p.last_output.object_points @ world[:3, :3].T + world[:3, 3])
     np.testing.assert_allclose(clouds[1], clouds[0], atol=1e-6)
-    tilted = Perception()
+    tilted = Perception(PerceptionConfig(gravity_source="body_z"))
     tilted.reset(view.frame, Annotation.from_mask(view.seg_gt_rgb == TARGET_ID))
     assert tilted.last_output.object_points.shape != clouds[1].shape
     with pytest.raises(Exception, match="gravity_base"):
