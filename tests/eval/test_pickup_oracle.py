@@ -435,3 +435,30 @@ def test_a_grasp_backed_out_of_is_followed_by_the_best_feasible_one_away_from_it
     assert len(planned) == 2 and len(planned[0]) == 3
     assert [round(float(x), 3) for x in planned[1][:, 0, 3]] == [0.05]  # 0.0 tried, 0.01 within 2 cm of it
     assert float(started[0][1][0]) == pytest.approx(0.03)  # the detection's width reached the executor
+
+
+@pytest.mark.parametrize("fallback", [0, 4])
+def test_base_choice_builds_gorm_with_the_configured_ik_fallback(fallback):
+    """Every oracle target's GORM build takes ``gorm_ik_fallback_below``; with no feasible base for any
+    of them the base choice says so."""
+    from quadwbg_ms.eval.pickup_oracle_base import NoBasePoseError
+    from quadwbg_ms.reach import GORM
+
+    runner = object.__new__(OracleTrialRunner)
+    runner.cfg = PickupOracleConfig(gorm_ik_fallback_below=fallback)
+    runner.rm = None
+    raw = torch.tensor([[0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0]])
+    u = SimpleNamespace(object_centre=lambda: torch.tensor([[2.0, 0.0, 0.05]]),
+                        base_pose=SimpleNamespace(raw_pose=raw), object_half_height_m=torch.tensor([0.05]),
+                        object_category_idx=torch.tensor([0]))
+    built = []
+
+    def build(target, rm, supports, config, generator=None):
+        built.append(config.ik_fallback_below)
+        return SimpleNamespace(num_valid=torch.zeros(1, dtype=torch.long))
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(GORM, "build", staticmethod(build))
+        with pytest.raises(NoBasePoseError, match="no feasible base pose"):
+            runner.base_choices(u, 0.0, torch.Generator().manual_seed(0), supports=None)
+    assert len(built) == 3 and set(built) == {fallback}  # top_centre, side_centre, top
