@@ -206,10 +206,10 @@ class BasePlacement:
         supports = _support_boxes(u, height_m) if supports is None else supports
         best, others = None, []
         tilt = self.cfg.base_tilt_rad
+        gorm_config = GORMConfig(ik_fallback_below=self.cfg.gorm_ik_fallback_below)
         for name, target in _oracle_targets(centre[0], base_now[0, :3, 3], float(u.object_half_height_m[0]),
                                             _rim_radius_m(u), tilt):
-            gorm = GORM.build(target[None], self.rm, supports, generator=generator,
-                              config=GORMConfig(ik_fallback_below=self.cfg.gorm_ik_fallback_below))
+            gorm = GORM.build(target[None], self.rm, supports, config=gorm_config, generator=generator)
             if int(gorm.num_valid[0]) == 0:
                 continue
             world = gorm.candidates_world()[0].to(DT)  # (K, 4, 4)
