@@ -30,10 +30,12 @@ mode, ``pd_joint_pos``):
    backed off 1.5 / 3 cm along the approach, then the top-down ones leaning +-0.6 rad about their
    closing axis (``tilt_rad``: straight down on the table is out of reach); pre-grasp -> grasp ->
    close -> lift, the lift following the joint path of the lift line the planner checked;
-6. **second base**: when nothing was executed (no grasp detected, or none the planner could solve),
-   the robot is placed once more, at the checked candidate >= 0.1 m away from which the planner
-   can execute the most of the grasps detected so far, and steps 3-5 run again (perception starts
-   over with the ground-truth first-frame mask). ``placement`` and ``earlier_placements`` say so.
+6. **next bases**: when nothing was executed (no grasp detected, or none the planner could solve),
+   the robot is placed again (up to ``max_placements`` bases in all), at the GORM candidate >= 0.1 m
+   from the bases tried from which the planner can execute the most of the last attempt's candidates
+   (checked candidates first, then the unchecked ones, block by block), and steps 3-5 run again
+   (perception starts over with the ground-truth first-frame mask). ``placement`` and
+   ``earlier_placements`` say so.
 
 Success = the task's own success (lifted > 0.35 m, held 25 steps) under both of its rules: the TCP
 within 0.1 m of the object's centre (``tcp_distance``, the task's default: ``outcome``) and both
@@ -165,7 +167,8 @@ class OracleTrialRunner(BasePlacement):
 
     def _attempt(self, u, record: dict, height_m: float, t0: float) -> tuple[dict, torch.Tensor | None]:
         """Perception, switch, plan and grasp from the current placement; returns the trial record and the
-        ranked candidates (world TCP poses, None when nothing was detected)."""
+        ranked candidates as the planner gets them (:meth:`_expand`; world TCP poses, None when nothing was
+        detected)."""
         from quadwbg_ms.control.manipulation import GraspFailure, with_floor
         from quadwbg_ms.perception import Annotation, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs, target_mask
@@ -221,7 +224,7 @@ class OracleTrialRunner(BasePlacement):
         if switched_by is None:
             if not self.cfg.plan_without_switch:
                 return dict(record, outcome=GraspFailure.UNREACHABLE.label,
-                            seconds=time.perf_counter() - t0), candidates
+                            seconds=time.perf_counter() - t0), self._expand(candidates, centre)
             # the base is fixed here: the RM said no, the planner's IK + collision check has the last word
             candidates, _, _ = self._rank(pool, base, centre)
             switched_by = "planner"
@@ -229,7 +232,9 @@ class OracleTrialRunner(BasePlacement):
         if centre is not None:
             record["grasp_to_centre_m"] = [round(float(d), 4) for d in
                                            torch.linalg.norm(candidates[:, :3, 3] - centre, dim=-1)[:4]]
-        return self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre), candidates
+        # the next base (when nothing here is executed) is scored on the grasps the planner got here
+        return self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre), \
+            self._expand(candidates, centre)
 
     def _forget_grasps(self) -> None:
         """Start a new table of detected grasps (:attr:`_seen_grasps`)."""
@@ -415,8 +420,33 @@ class OracleTrialRunner(BasePlacement):
 # ---------------------------------------------------------------------- the evaluation
 
 
+def _run_group(args) -> list[dict]:
+    """Shard: the trials of one object instance at one height (one env, one runner); returns their
+    records. ``threads``: torch threads of a worker process (None: leave them)."""
+    import gymnasium as gym
+
+    import quadwbg_ms  # noqa: F401
+
+    name, height, keys, cfg, seed, threads = args
+    if threads is not None:
+        torch.set_num_threads(threads)
+    runner = OracleTrialRunner(cfg)
+    env = gym.make("QuadWBG-PickUp-v1", obs_mode="rgb+depth+segmentation", object_id=name,
+                   support_height=float(height), camera_resolution=cfg.camera_resolution,
+                   robot_mode="legged", control_mode="pd_joint_pos")
+    out = []
+    try:
+        for category, k in keys:
+            record = dict(runner.run_trial(env, seed + k, float(height)), category=category, trial=k)
+            logger.info("%s h=%.2f trial %d: %s", category, height, k, record["outcome"])
+            out.append(record)
+    finally:
+        env.close()
+    return out
+
+
 def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), seed: int = 0,
-        config: PickupOracleConfig | None = None) -> dict:
+        config: PickupOracleConfig | None = None, workers: int = 1, backend: str = "process") -> dict:
     """Run the oracle-base pick-up evaluation and write ``out_dir/pickup_oracle.json``.
 
     Args:
@@ -427,39 +457,41 @@ def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), s
         heights: support heights (0 = floor, 0.75 = table, also 0.3 and 1.0).
         seed: first seed.
         config: further settings.
+        workers: processes (``process``) or local Ray CPUs (``ray``); a shard is the trials of one object
+            instance at one height (one env), written when it finishes. Workers use one torch thread each
+            (two single-process runs side by side on 2 cores took 2.5-3 times longer per trial than one).
+        backend: ``serial``, ``process`` or ``ray`` (:func:`quadwbg_ms.eval.shards.map_jobs`).
     """
-    import gymnasium as gym
-
-    import quadwbg_ms  # noqa: F401
+    from quadwbg_ms.eval.shards import map_jobs
     from quadwbg_ms.objects import names_in_category
 
     cfg = config or PickupOracleConfig()
     categories = validate_pickup_args(trials_per_object, categories, heights)
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     trials_path = out / "pickup_oracle_trials.jsonl"
-    done = load_finished_trials(trials_path, lambda r: (r["category"], float(r["height_m"]), int(r["trial"])))
-    runner = OracleTrialRunner(cfg)
-    with trials_path.open("a") as log:
-        for category in categories:
-            names = names_in_category(category)
-            for height in heights:
-                todo = [k for k in range(trials_per_object) if (category, float(height), k) not in done]
-                for name in names:
-                    mine = [k for k in todo if names[k % len(names)] == name]
-                    if not mine:
-                        continue
-                    env = gym.make("QuadWBG-PickUp-v1", obs_mode="rgb+depth+segmentation", object_id=name,
-                                   support_height=float(height), camera_resolution=cfg.camera_resolution,
-                                   robot_mode="legged", control_mode="pd_joint_pos")
-                    try:
-                        for k in mine:
-                            record = dict(runner.run_trial(env, seed + k, float(height)), category=category, trial=k)
-                            done[(category, float(height), k)] = record
-                            log.write(json.dumps(record) + "\n")
-                            log.flush()
-                            logger.info("%s h=%.2f trial %d: %s", category, height, k, record["outcome"])
-                    finally:
-                        env.close()
-    return summarise(out, cfg, done, categories, heights, trials_per_object, seed)
+    key = lambda r: (r["category"], float(r["height_m"]), int(r["trial"]))  # noqa: E731
+    done = load_finished_trials(trials_path, key)
+    threads = 1 if workers > 1 and backend != "serial" else None
+    jobs = []
+    for category in categories:
+        names = names_in_category(category)
+        for height in heights:
+            todo = [k for k in range(trials_per_object) if (category, float(height), k) not in done]
+            for name in names:
+                mine = [(category, k) for k in todo if names[k % len(names)] == name]
+                if mine:
+                    jobs.append((name, float(height), mine, cfg, seed, threads))
 
+    def write(records: list[dict]) -> None:  # in the driver, as each shard finishes
+        with trials_path.open("a") as log:
+            for r in records:
+                log.write(json.dumps(r) + "\n")
+                done[key(r)] = r
+
+    t0 = time.perf_counter()
+    map_jobs(_run_group, jobs, backend=backend, workers=workers, on_result=write)
+    return summarise(out, cfg, done, categories, heights, trials_per_object, seed, workers,
+                     time.perf_counter() - t0)

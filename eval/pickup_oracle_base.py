@@ -298,26 +298,31 @@ class BasePlacement:
 
     def _next_base(self, choices: list[dict], tried: list[torch.Tensor], supports, grasps: torch.Tensor | None
                    ) -> dict | None:
-        """The base for another try: of the checked GORM candidates >= 0.1 m from the bases tried, the one
-        from which the planner can execute the most of ``grasps`` (those detected so far, ranked; the
-        object has not been touched; in the base-choice order among equals: most plannable oracle
-        variants, nearest); without detected grasps (or none plannable), the first of them in the
-        base-choice order; when every checked one is that near, the nearest unchecked standable one (as
-        many checked against ``grasps``). ``supports``: the support box (None on the floor)."""
+        """The base for another try, of the GORM candidates >= 0.1 m from the bases tried: the checked ones
+        first (in the base-choice order: most plannable oracle variants, nearest), then the unchecked
+        standable ones (nearest first). With ``grasps`` (the last attempt's candidates as the planner got
+        them; the object has not been touched), that order is scanned in blocks of ``base_check_candidates``
+        (at most ``next_base_blocks`` of them) until a block has a base from which the planner can execute
+        one of them; the base that executes the most is taken. Otherwise (no grasps, or none plannable from
+        the blocks scanned) the first in that order. ``supports``: the support box (None on the floor).
+        On the 0.75 m table every oracle variant of a thin box or a small bowl is out of reach from the
+        nearest checked candidates, which are then no better than the others: only the detected grasps tell
+        them apart."""
         pool, first = choices[0]["pool"], choices[0]
         keep = torch.stack([torch.linalg.norm(pool[:, :3, 3] - t, dim=-1) >= 0.1 for t in tried]).all(0)
-        checked = torch.arange(len(pool)) < first.get("checked", len(pool))
-        if bool((keep & checked).any()):
-            keep &= checked
         if not bool(keep.any()):
             return None
-        idx = torch.where(keep)[0][: max(1, self.cfg.base_check_candidates)]
-        j, label = int(idx[0]), "next"
+        checked = torch.arange(len(pool)) < first.get("checked", len(pool))
+        order = torch.cat([torch.where(keep & checked)[0], torch.where(keep & ~checked)[0]])
+        j, label = int(order[0]), "next"
         if grasps is not None and len(grasps) > 0:
-            grasps = grasps[: self.cfg.max_candidates]
-            score = self._plannable(pool[idx], grasps, supports)
-            if int(score.max()) > 0:
-                j, label = int(idx[int(score.argmax())]), f"{int(score.max())}/{len(grasps)} detected"
+            block = max(1, self.cfg.base_check_candidates)
+            for start in range(0, min(len(order), block * max(1, self.cfg.next_base_blocks)), block):
+                idx = order[start:start + block]
+                score = self._plannable(pool[idx], grasps, supports)
+                if int(score.max()) > 0:
+                    j, label = int(idx[int(score.argmax())]), f"{int(score.max())}/{len(grasps)} detected"
+                    break
         return dict(kind=first["kind"], base=pool[j][None], plannable=label,
                     gorm_reachability=float(first["pool_reachability"][j]))
 

@@ -97,9 +97,15 @@ class PickupOracleConfig:
     base_check_candidates: int = 24
     """Standable GORM candidates (nearest first) on which the planner checks the oracle grasp and its
     yaw variants; the base is the nearest with the most plannable variants (0: the nearest, unchecked)."""
-    max_placements: int = 2
+    max_placements: int = 4
     """Bases tried per trial: when the planner finds no feasible detected grasp (before any contact),
-    the robot is placed at the next base choice (>= 0.1 m away) and perception starts again."""
+    the robot is placed at the next base choice (>= 0.1 m away, :meth:`BasePlacement._next_base`) and
+    perception starts again. 4 (was 2): on the 0.75 m table, seeds 100-129, Square Box 23 -> 26/30 and
+    Bowl 24 -> 28/30 with the next base scored on the expanded candidates (session 17)."""
+    next_base_blocks: int = 1
+    """Blocks of ``base_check_candidates`` GORM candidates the next base choice scans, in order, for one from
+    which the planner can execute a grasp detected at the last base (1: the checked candidates only, unless
+    they are all within 0.1 m of the bases tried)."""
     lift_m: float = 0.4725
     """Lift of the grasp pose, world up (m; the planner's ``PlannerConfig.lift_m``, 0.42 by default), with
     its waypoints at the planner's default spacing (5.25 cm: the first eight are the default line, so a

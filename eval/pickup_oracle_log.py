@@ -41,10 +41,12 @@ def with_rules(rec: dict, success_rule: str) -> dict:
 REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slipped", "fallen")
 
 
-def summarise(out: Path, cfg, done: dict, categories, heights, trials: int, seed: int) -> dict:
+def summarise(out: Path, cfg, done: dict, categories, heights, trials: int, seed: int, workers: int = 1,
+              wall_s: float | None = None) -> dict:
     """Per category and height: success rate and failure counts under ``cfg.success_rule`` (``outcome``),
     and the success rate under each task success rule (``outcome_<rule>``; older logs have ``outcome``
-    only, the ``tcp_distance`` rule); prints the table, writes the JSON."""
+    only, the ``tcp_distance`` rule); prints the table, writes the JSON (with ``workers`` and this
+    invocation's wall time ``wall_s``, which covers only the trials it ran)."""
     from quadwbg_ms.tasks.pickup import SUCCESS_RULES
 
     def rule_outcome(r: dict, rule: str) -> str:
@@ -73,7 +75,9 @@ def summarise(out: Path, cfg, done: dict, categories, heights, trials: int, seed
                 + [f"failures ({cfg.success_rule})"], rows)
     all_recs = [r for (c, h, k), r in done.items() if c in categories and h in map(float, heights) and k < trials]
     doc = dict(result_header("pickup_oracle", seeds=list(range(seed, seed + trials)), trials=trials,
-                             settings=dict(asdict(cfg), categories=list(categories), heights=list(heights))),
+                             settings=dict(asdict(cfg), categories=list(categories), heights=list(heights),
+                                           workers=workers)),
+               wall_s=wall_s,
                per_category=per,
                overall_success_rate=float(np.mean([rule_outcome(r, cfg.success_rule) == "success" for r in all_recs]))
                if all_recs else 0.0,
@@ -83,8 +87,9 @@ def summarise(out: Path, cfg, done: dict, categories, heights, trials: int, seed
                success_rule=cfg.success_rule,
                base_placement="GORM candidates for an oracle TCP pose at the object's true centre (top-down, else "
                               "side, else top-down at the top), the standable ones nearest the reset pose checked "
-                              "by the planner on yaw variants of that pose; most plannable then nearest; a second "
-                              "base when the planner finds no feasible detected grasp",
+                              "by the planner on yaw variants of that pose; most plannable then nearest; further "
+                              "bases (max_placements), scored on the detected grasps, when the planner finds none "
+                              "of them feasible",
                issue_target=">= 90 % per category at floor and table heights, >= 30 trials per category")
     (out / "pickup_oracle.json").write_text(json.dumps(doc, indent=2) + "\n")
     return doc

@@ -106,9 +106,9 @@ class PickupEval:
     seed: int = 0
     """First seed; trial k uses seed + k."""
     workers: int = 1
-    """Processes for the planner runs (one env each; 2 on this 2-core machine)."""
+    """Processes (one env and one torch thread each; 2 on this 2-core machine)."""
     backend: str = "process"
-    """How planner-run shards (one object instance and height each) run: serial, process or ray
+    """How shards (one object instance and height each) run: serial, process or ray
     (``pip install -e ".[ray]"``; with ``RAY_ADDRESS`` set, on that cluster)."""
     checkpoints_dir: Path | None = None
     """Folder holding ``planner_<name>/`` (default: the shipped ``assets/checkpoints``), e.g. your
@@ -130,7 +130,8 @@ def _pickup(cfg: PickupEval) -> None:
     if cfg.planner == "oracle":
         from quadwbg_ms.eval.pickup_oracle import run
 
-        run(cfg.out, cfg.trials_per_object, categories=cfg.categories or None, heights=cfg.heights, seed=cfg.seed)
+        run(cfg.out, cfg.trials_per_object, categories=cfg.categories or None, heights=cfg.heights, seed=cfg.seed,
+            workers=cfg.workers, backend=cfg.backend)
         return
     from quadwbg_ms.eval.pickup_planner import PLANNERS, PickupPlannerConfig, run
 

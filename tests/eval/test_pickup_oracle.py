@@ -389,6 +389,40 @@ def test_next_base_falls_back_to_an_unchecked_candidate_when_the_checked_ones_cr
     assert runner._next_base(choices, tried, None, None) is None
 
 
+def test_next_base_scans_past_the_checked_candidates_for_one_that_plans_a_detected_grasp():
+    """When no checked candidate can execute any of the last attempt's grasps, the next base is looked for
+    among the unchecked ones, block by block (``next_base_blocks``); the base that executes the most is taken
+    and the label says how many. With one block, or when nothing plans, the first in the base-choice order."""
+    runner = object.__new__(OracleTrialRunner)
+    pool = torch.eye(4, dtype=DT).repeat(6, 1, 1)
+    pool[:, 0, 3] = torch.tensor([0.0, 0.2, 0.4, 0.6, 0.8, 1.0], dtype=DT)  # 3 checked, 3 unchecked
+    choices = [dict(kind="top_centre", pool=pool, pool_reachability=torch.ones(6), checked=3)]
+    tried = [pool[0, :3, 3]]
+    grasps = torch.eye(4, dtype=DT).repeat(5, 1, 1)
+    plannable = {0.6: 1, 0.8: 3, 1.0: 4}  # how many of the 5 grasps each base executes (others: none)
+    scored = []
+
+    def fake(bases, g, supports):
+        scored.append([round(float(x), 1) for x in bases[:, 0, 3]])
+        assert g is grasps and supports is None
+        return torch.tensor([plannable.get(round(float(x), 1), 0) for x in bases[:, 0, 3]])
+
+    runner._plannable = fake
+    runner.cfg = PickupOracleConfig(base_check_candidates=2, next_base_blocks=3)
+    nxt = runner._next_base(choices, tried, None, grasps)
+    assert float(nxt["base"][0, 0, 3]) == pytest.approx(0.8) and nxt["plannable"] == "3/5 detected"
+    assert scored == [[0.2, 0.4], [0.6, 0.8]]  # checked first; the best of the first block with a plannable base
+    scored.clear()
+    runner.cfg = PickupOracleConfig(base_check_candidates=2, next_base_blocks=1)
+    nxt = runner._next_base(choices, tried, None, grasps)
+    assert float(nxt["base"][0, 0, 3]) == pytest.approx(0.2) and nxt["plannable"] == "next"
+    assert scored == [[0.2, 0.4]]
+    plannable.clear()
+    runner.cfg = PickupOracleConfig(base_check_candidates=2, next_base_blocks=5)
+    nxt = runner._next_base(choices, tried, None, grasps)
+    assert float(nxt["base"][0, 0, 3]) == pytest.approx(0.2) and nxt["plannable"] == "next"
+
+
 def test_a_grasp_backed_out_of_is_followed_by_the_best_feasible_one_away_from_it():
     """``_grasp`` with a fake planner and executor: the first grasp closes on nothing and backs out; after
     the new detection the planner gets only candidates 2 cm or more from it, and the second grasp's result
@@ -462,3 +496,45 @@ def test_base_choice_builds_gorm_with_the_configured_ik_fallback(fallback):
         with pytest.raises(NoBasePoseError, match="no feasible base pose"):
             runner.base_choices(u, 0.0, torch.Generator().manual_seed(0), supports=None)
     assert len(built) == 3 and set(built) == {fallback}  # top_centre, side_centre, top
+
+
+def test_oracle_run_shards_trials_by_instance_and_resumes(tmp_path, monkeypatch):
+    """``run`` hands out one shard per object instance and height (its trials, the first seed, one torch
+    thread per worker process), writes each shard's records as it finishes, and a rerun into the same
+    folder runs only the trials missing from the log."""
+    import quadwbg_ms.eval.pickup_oracle as po
+    import quadwbg_ms.eval.shards as shards_mod
+    from quadwbg_ms.objects import names_in_category
+
+    shards, pools = [], []
+
+    def fake_group(args):
+        name, height, keys, cfg, seed, threads = args
+        shards.append((name, height, [k for _, k in keys], seed, threads))
+        outcome = lambda k: "success" if k % 2 else "missed"  # noqa: E731
+        return [dict(seed=seed + k, object=name, height_m=height, category=c, trial=k, outcome=outcome(k),
+                     outcome_grasped=outcome(k), outcome_tcp_distance=outcome(k)) for c, k in keys]
+
+    def fake_map(fn, jobs, backend, workers, on_result):  # in order, in this process
+        pools.append((fn, backend, workers))
+        for job in jobs:
+            on_result(fake_group(job))
+
+    monkeypatch.setattr(shards_mod, "map_jobs", fake_map)
+    names = names_in_category("Ball")
+    n = len(names) + 2  # the first two instances get two trials each
+    doc = po.run(tmp_path, n, categories=("Ball",), heights=(0.0, 0.75), seed=100, workers=2)
+    assert pools == [(po._run_group, "process", 2)]
+    assert [s[0] for s in shards] == names + names and [s[1] for s in shards] == [0.0] * len(names) + [0.75] * len(
+        names)
+    assert shards[0][2] == [0, len(names)] and shards[1][2] == [1, len(names) + 1] and shards[2][2] == [2]
+    assert {s[3] for s in shards} == {100} and {s[4] for s in shards} == {1}
+    cell = doc["per_category"]["Ball"]["0.00"]
+    assert cell["trials"] == n and cell["failures"]["missed"] == sum(k % 2 == 0 for k in range(n))
+    assert doc["settings"]["workers"] == 2
+    log = tmp_path / "pickup_oracle_trials.jsonl"
+    assert len(log.read_text().splitlines()) == 2 * n
+    shards.clear()
+    po.run(tmp_path, n + 1, categories=("Ball",), heights=(0.0,), seed=100, workers=1, backend="serial")
+    assert [(s[0], s[2], s[4]) for s in shards] == [(names[n % len(names)], [n], None)]  # only the new trial
+    assert len(log.read_text().splitlines()) == 2 * n + 1
