@@ -286,8 +286,9 @@ class OracleTrialRunner(BasePlacement):
         top is a ring (``_ring_xy``), ``far_max_lever_m`` about the ring's centre."""
         reach = self.rm.reachability(torch.linalg.inv(base) @ grasps_world).to(DT)
         lever_m = self.cfg.far_max_lever_m if self._ring_xy is not None else float("inf")  # rims only
+        level = math.radians(self.cfg.level_first_deg) if self.cfg.level_first_deg > 0 else None
         return rank_candidates(grasps_world, reach, centre, self.switch_config.reachability_threshold,
-                               self.cfg.near_centre_m, lever_m, self._ring_xy)
+                               self.cfg.near_centre_m, lever_m, self._ring_xy, level)
 
     def _look_at(self, u, target_world: torch.Tensor | None) -> None:
         """One look-at step of the arm command on a world point (none: the command stays)."""

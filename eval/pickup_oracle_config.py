@@ -50,6 +50,11 @@ class PickupOracleConfig:
     300-309), and about it the rule had swapped a good drill-handle grasp for a worse one. ``inf`` (the
     default): off; 0.03 changed the choice in 2 of 20 bowl tuning trials and gained no success (the bowl
     then hung from its rim short of the 0.35 m lift), and was not run end to end in its final form."""
+    level_first_deg: float = 20.0
+    """Among the grasps near the centre estimate (and RM-reachable or not alike), those whose closing axis is
+    within this of horizontal go first, each part in the detector's order (:func:`rank_candidates`); 0: off
+    (the detector's order). The slim drill on the table, closing lines 30-45 deg from level on its body,
+    turned out of the pads 8 cm into the lift (seeds 104, 109; Drill on the table 26 -> 27 of 30 with it)."""
     push_in_m: tuple[float, ...] = (0.03,)
     """Extra depths along the approach (m) of deeper copies of top-down candidates (approach within 45 deg of
     straight down) whose TCP stays at or above the centre estimate when pushed in, each tried just before

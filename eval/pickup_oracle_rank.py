@@ -40,11 +40,13 @@ def ring_centre_xy(points: torch.Tensor, band_m: float = 0.01, max_rms_m: float 
 
 def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: torch.Tensor | None,
                     threshold: float, near_centre_m: float, far_max_lever_m: float = float("inf"),
-                    lever_centre: torch.Tensor | None = None):
+                    lever_centre: torch.Tensor | None = None, level_max_rad: float | None = None):
     """Candidates re-ordered for the planner: TCP within ``near_centre_m`` of the target's centre
     estimate before farther (the task wants the TCP within 0.1 m of the object's centre while
     lifted), and within each, RM-reachable (``reach >= threshold``) before not; the given (detector)
-    order within a near group; within a far group, those whose weight's lever about the closing line
+    order within a near group, those whose closing axis is within ``level_max_rad`` of horizontal
+    first where it is given (pads pressing on faces tilted like the closing line let a heavy object
+    turn out of them); within a far group, those whose weight's lever about the closing line
     (:func:`closing_lever_m`, about ``lever_centre`` where given, e.g. :func:`ring_centre_xy`, else
     ``centre``) is at most ``far_max_lever_m`` first, each part closest first.
 
@@ -57,8 +59,10 @@ def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: tor
     levered = torch.zeros_like(near) if centre is None else \
         ~near & (closing_lever_m(grasps_world, centre if lever_centre is None else lever_centre) > far_max_lever_m)
     # groups (near, reachable) first; the far groups by lever, then distance to the centre (closest first)
+    tilted = torch.zeros_like(near) if level_max_rad is None else \
+        grasps_world[:, 2, 1].abs().to(reach) > math.sin(level_max_rad)
     key = 10.0 * (2 * (~near).long() + (~ok).long()).to(reach) + 5.0 * levered.to(reach) + \
-        torch.where(near, 0.0, dist.clamp(max=4.0))
+        torch.where(near, tilted.to(reach), dist.clamp(max=4.0))
     order = torch.sort(key, stable=True).indices
     return grasps_world[order], ok[order], reach[order]
 

@@ -64,6 +64,9 @@ REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slip
 class PickupPlannerConfig(PickupOracleConfig):
     """Settings of the planner-driven pick-up evaluation (the oracle's, plus the episode)."""
 
+    level_first_deg: float = 0.0
+    """The oracle's level-first ranking (``PickupOracleConfig.level_first_deg``), off here: the planner
+    runs have not been measured with it (session 17's benchmark ran without it)."""
     high_level_steps: int = 150
     """Episode length in high-level steps (8 env steps each), the paper's 150."""
     detect_within_m: float = 1.6
