@@ -538,3 +538,31 @@ def test_oracle_run_shards_trials_by_instance_and_resumes(tmp_path, monkeypatch)
     po.run(tmp_path, n + 1, categories=("Ball",), heights=(0.0,), seed=100, workers=1, backend="serial")
     assert [(s[0], s[2], s[4]) for s in shards] == [(names[n % len(names)], [n], None)]  # only the new trial
     assert len(log.read_text().splitlines()) == 2 * n + 1
+
+
+def test_level_closing_lines_go_first_among_the_near_grasps_only():
+    """With ``level_max_rad``, near grasps whose closing axis is within it of horizontal come before the
+    tilted near ones (each part in the detector's order); reachability still ranks within near, and far
+    grasps keep their order by distance; without it, the detector's order."""
+    import math
+
+    from quadwbg_ms.eval.pickup_oracle_rank import rank_candidates
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+
+    def grasp(x, roll):  # top-down at (x, 0, 0), the closing axis rolled ``roll`` out of the horizontal
+        c, s = math.cos(roll), math.sin(roll)
+        rot_x = torch.tensor([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]], dtype=DT)
+        return make_pose(rot_x @ down, torch.tensor([x, 0.0, 0.0], dtype=DT))
+
+    g = torch.stack([grasp(0.01, 0.6), grasp(0.02, 0.1), grasp(0.03, 0.5), grasp(0.0, 0.0), grasp(0.2, 0.0),
+                     grasp(0.1, 0.7)])
+    assert float(g[0, 2, 1].abs()) > math.sin(math.radians(20)) > float(g[1, 2, 1].abs())
+    reach = torch.tensor([0.9, 0.9, 0.9, 0.1, 0.9, 0.9])
+    centre = torch.zeros(3, dtype=DT)
+    ordered, _, _ = rank_candidates(g, reach, centre, 0.65, 0.06, level_max_rad=math.radians(20))
+    xs = [round(float(x), 2) for x in ordered[:, 0, 3]]
+    assert xs == [0.02, 0.01, 0.03, 0.0, 0.1, 0.2]  # near reachable: level, then tilted; near unreachable; far
+    ordered, _, _ = rank_candidates(g, reach, centre, 0.65, 0.06)
+    assert [round(float(x), 2) for x in ordered[:, 0, 3]] == [0.01, 0.02, 0.03, 0.0, 0.1, 0.2]
