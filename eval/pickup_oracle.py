@@ -52,7 +52,6 @@ helpers); :mod:`~quadwbg_ms.eval.pickup_oracle_rank` (candidate ranking, centre 
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -86,7 +85,7 @@ from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
     with_deeper_copies,
     with_palm_clearance,
 )
-from quadwbg_ms.eval.report import load_finished_trials
+from quadwbg_ms.eval.report import append_finished_trials, load_finished_trials
 
 logger = logging.getLogger(__name__)
 
@@ -167,8 +166,8 @@ class OracleTrialRunner(BasePlacement):
 
     def _attempt(self, u, record: dict, height_m: float, t0: float) -> tuple[dict, torch.Tensor | None]:
         """Perception, switch, plan and grasp from the current placement; returns the trial record and the
-        ranked candidates as the planner gets them (:meth:`_expand`; world TCP poses, None when nothing was
-        detected)."""
+        ranked candidates as the planner gets them (:meth:`_expand`; world TCP poses; None when nothing was
+        detected or a grasp was executed: no other base is tried then)."""
         from quadwbg_ms.control.manipulation import GraspFailure, with_floor
         from quadwbg_ms.perception import Annotation, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs, target_mask
@@ -232,9 +231,9 @@ class OracleTrialRunner(BasePlacement):
         if centre is not None:
             record["grasp_to_centre_m"] = [round(float(d), 4) for d in
                                            torch.linalg.norm(candidates[:, :3, 3] - centre, dim=-1)[:4]]
-        # the next base (when nothing here is executed) is scored on the grasps the planner got here
-        return self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre), \
-            self._expand(candidates, centre)
+        rec = self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre)
+        # the next base (only when nothing here was executed) is scored on the grasps the planner got here
+        return rec, None if rec.get("executed") else self._expand(candidates, centre)
 
     def _forget_grasps(self) -> None:
         """Start a new table of detected grasps (:attr:`_seen_grasps`)."""
@@ -487,10 +486,7 @@ def run(out_dir, trials_per_object: int, categories=None, heights=(0.0, 0.75), s
                     jobs.append((name, float(height), mine, cfg, seed, threads))
 
     def write(records: list[dict]) -> None:  # in the driver, as each shard finishes
-        with trials_path.open("a") as log:
-            for r in records:
-                log.write(json.dumps(r) + "\n")
-                done[key(r)] = r
+        append_finished_trials(trials_path, records, key, done)
 
     t0 = time.perf_counter()
     map_jobs(_run_group, jobs, backend=backend, workers=workers, on_result=write)

@@ -51,7 +51,7 @@ import numpy as np
 import torch
 
 from quadwbg_ms.eval.pickup_oracle import DT, PickupOracleConfig, validate_pickup_args
-from quadwbg_ms.eval.report import load_finished_trials, print_table, result_header
+from quadwbg_ms.eval.report import append_finished_trials, load_finished_trials, print_table, result_header
 from quadwbg_ms.eval.shards import map_jobs
 
 logger = logging.getLogger(__name__)
@@ -248,10 +248,7 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
     jobs = [(group, cfg, seed, str(checkpoints), video_dir, float(heights[0])) for group in _env_groups(todo)]
 
     def write(records: list[dict]) -> None:  # in the driver, as each shard finishes
-        with trials_path.open("a") as log:
-            for r in records:
-                log.write(json.dumps(r) + "\n")
-                done[key(r)] = r
+        append_finished_trials(trials_path, records, key, done)
 
     map_jobs(_run_group, jobs, backend=backend, workers=workers, on_result=write)
     wall = time.perf_counter() - t0

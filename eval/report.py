@@ -47,3 +47,13 @@ def load_finished_trials(path: Path, key: Callable[[dict], tuple]) -> dict[tuple
                 record = json.loads(line)
                 done[key(record)] = record
     return done
+
+
+def append_finished_trials(path: Path, records: list[dict], key: Callable[[dict], tuple],
+                           done: dict[tuple, dict]) -> None:
+    """Appends finished trials to a resumable evaluation's JSONL log (read back by
+    :func:`load_finished_trials`) and enters them in ``done`` by ``key``."""
+    with Path(path).open("a") as log:
+        for record in records:
+            log.write(json.dumps(record) + "\n")
+            done[key(record)] = record
