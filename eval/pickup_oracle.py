@@ -73,11 +73,12 @@ from quadwbg_ms.eval.pickup_oracle_base import (  # noqa: F401  (re-exported: th
     reset_fresh,
     run_executor,
 )
-from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig, planner_config
+from quadwbg_ms.eval.pickup_oracle_config import PickupOracleConfig, perception_config, planner_config
 from quadwbg_ms.eval.pickup_oracle_log import REASONS, summarise, validate_pickup_args, with_rules  # noqa: F401
 from quadwbg_ms.eval.pickup_oracle_rank import (  # noqa: F401
     box_centre_xy,
     keeps_target,
+    level_first,
     rank_candidates,
     ring_centre_xy,
     source_widths,
@@ -102,6 +103,8 @@ class OracleTrialRunner(BasePlacement):
     """The detected grasps of this attempt so far (world TCP poses (K, 4, 4), newest first) and the target's
     extent between their pads (the detector's width less its margins, m; (K,)), for the executor's
     empty-close check; reset by :meth:`_forget_grasps`."""
+    _backed_out_tcps: list[torch.Tensor] = []
+    """TCP positions (world) of the grasps the last :meth:`_grasp` backed out of (moved with the target)."""
     _support_top_m: float | None = None
     """Height of the top the target rests on (m), set per attempt; None: the centre estimate uses the seen
     points only (see :meth:`_grasps_world`)."""
@@ -124,7 +127,7 @@ class OracleTrialRunner(BasePlacement):
         self.chain = ArmChain.from_kinematics()
         self.tracker = LookAtTracker.from_rm(self.chain, self.camera_rm)
         self.planner = GraspPlanner(self.chain, config=planner_config(cfg.lift_m))
-        self.perception = Perception()
+        self.perception = Perception(perception_config(cfg.detector_width_margin_m))
         self.switch_config = SwitchConfig()
         self._executor_cls, self._switch_cls = GraspExecutor, PhaseSwitch
 
@@ -150,10 +153,12 @@ class OracleTrialRunner(BasePlacement):
             if choice is None:  # no other base: the last attempt is the result
                 break
             tried.append(choice["base"][0, :3, 3])
+            carried = choice.get("carried")
+            carried = None if carried is None else (carried, self._seen_grasps)
             rec, candidates = self._attempt(u, dict(record, placement=i + 1, **self.place_at(u, choice)), height_m,
-                                            t0)
+                                            t0, carried)
             attempts.append(rec)
-            if rec.get("executed"):
+            if rec.get("executed") and not (rec.get("backed_out") and self.cfg.next_base_after_backing_out):
                 break
             # nothing touched yet (no grasp, or nothing the planner could solve): the next base
         earlier = [{k: r.get(k) for k in ("outcome", "gorm_target", "base_plannable", "plan_failure")}
@@ -164,10 +169,12 @@ class OracleTrialRunner(BasePlacement):
         """:func:`with_rules` under ``cfg.success_rule``."""
         return with_rules(rec, self.cfg.success_rule)
 
-    def _attempt(self, u, record: dict, height_m: float, t0: float) -> tuple[dict, torch.Tensor | None]:
+    def _attempt(self, u, record: dict, height_m: float, t0: float, carried=None) -> tuple[dict, torch.Tensor | None]:
         """Perception, switch, plan and grasp from the current placement; returns the trial record and the
         ranked candidates as the planner gets them (:meth:`_expand`; world TCP poses; None when nothing was
-        detected or a grasp was executed: no other base is tried then)."""
+        detected or a grasp was executed: no other base is tried then). ``carried``: grasps of the last base
+        the planner found feasible from this one (world TCP poses) and that base's table of detected grasps
+        (:attr:`_seen_grasps`), tried after this base's own (``PickupOracleConfig.carry_grasps``)."""
         from quadwbg_ms.control.manipulation import GraspFailure, with_floor
         from quadwbg_ms.perception import Annotation, PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs, target_mask
@@ -178,6 +185,9 @@ class OracleTrialRunner(BasePlacement):
         supports = with_floor(_support_boxes(u, height_m), 1)
         self._support_top_m, self._cloud_world, self._ring_xy = float(height_m), None, None
         self._forget_grasps()
+        fallback = None
+        if carried is not None:
+            fallback, self._seen_grasps = carried
         switch = self._switch_cls(1, self.rm, self.switch_config)
         obs = u.get_obs()
         base = _pose_from_raw(u.base_pose.raw_pose.cpu())
@@ -218,8 +228,10 @@ class OracleTrialRunner(BasePlacement):
                 self._fresh = False
                 logger.info("perception step failed: %s", exc)
         record.update(tracking_frames=frames, target_visible_frames=visible)
-        if candidates is None:
+        if candidates is None and fallback is None:
             return dict(record, outcome=GraspFailure.NO_GRASP.label, seconds=time.perf_counter() - t0), None
+        if candidates is None:  # nothing detected here: the carried grasps only
+            candidates = pool = fallback[:0]
         if switched_by is None:
             if not self.cfg.plan_without_switch:
                 return dict(record, outcome=GraspFailure.UNREACHABLE.label,
@@ -231,9 +243,21 @@ class OracleTrialRunner(BasePlacement):
         if centre is not None:
             record["grasp_to_centre_m"] = [round(float(d), 4) for d in
                                            torch.linalg.norm(candidates[:, :3, 3] - centre, dim=-1)[:4]]
-        rec = self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre)
-        # the next base (only when nothing here was executed) is scored on the grasps the planner got here
-        return rec, None if rec.get("executed") else self._expand(candidates, centre)
+        rec = self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre, fallback=fallback)
+        # the next base (only when nothing is held: nothing executed, or every grasp backed out of) is scored
+        # on the grasps the planner got here, less those backed out of
+        if rec.get("executed") and not (rec.get("backed_out") and self.cfg.next_base_after_backing_out):
+            return rec, None
+        expanded = self._with_fallback(self._expand(candidates, centre), fallback)
+        if rec.get("backed_out") and self._backed_out_tcps:
+            far = torch.cdist(expanded[:, :3, 3], torch.stack(self._backed_out_tcps)).amin(-1)
+            expanded = expanded[far >= self.cfg.regrasp_shift_m]
+        return rec, expanded
+
+    @staticmethod
+    def _with_fallback(expanded: torch.Tensor, fallback: torch.Tensor | None) -> torch.Tensor:
+        """The planner's candidates, then the grasps carried from the last base (if any)."""
+        return expanded if fallback is None else torch.cat([expanded, fallback.to(expanded)])
 
     def _forget_grasps(self) -> None:
         """Start a new table of detected grasps (:attr:`_seen_grasps`)."""
@@ -324,7 +348,10 @@ class OracleTrialRunner(BasePlacement):
 
         if centre is not None:
             candidates = with_deeper_copies(candidates, centre, self.cfg.push_in_m)
-        return torch.cat([clear(candidates)] + backed + [clear(tilted)])
+        expanded = torch.cat([clear(candidates)] + backed + [clear(tilted)])
+        if centre is None or self.cfg.level_first_deg <= 0 or not self.cfg.level_first_copies:
+            return expanded
+        return level_first(expanded, centre, self.cfg.near_centre_m, math.radians(self.cfg.level_first_deg))
 
     def _redetect(self, u, ex, candidates: torch.Tensor, centre: torch.Tensor | None):
         """After executor ``ex`` backed out of a grasp: the arm goes from the pre-grasp back to the tracking
@@ -367,15 +394,17 @@ class OracleTrialRunner(BasePlacement):
         return self._rank(pool, base, centre)[0], centre, shift
 
     def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None,
-               centre: torch.Tensor | None = None) -> dict:
-        """Plan over the ranked candidates (:meth:`_expand`) and execute the first feasible one; when it
-        closes on nothing or on an edge and backs out, detect again from the tracking pose and try the best
-        feasible grasp at least ``regrasp_shift_m`` from the ones backed out of (``grasp_attempts``)."""
-        from quadwbg_ms.control.manipulation import GraspFailure
+               centre: torch.Tensor | None = None, fallback: torch.Tensor | None = None) -> dict:
+        """Plan over the ranked candidates (:meth:`_expand`, then ``fallback``: grasps carried from the last
+        base) and execute the first feasible one; when it closes on nothing or on an edge and backs out,
+        detect again from the tracking pose and try the best feasible grasp at least ``regrasp_shift_m`` from
+        the ones backed out of (``grasp_attempts``)."""
+        from quadwbg_ms.control.manipulation import ExecutorConfig, GraspFailure
 
         result, openings, failed, stop = None, [], [], None
         for attempt in range(max(1, self.cfg.grasp_attempts)):
-            expanded = self._expand(candidates, centre)
+            expanded = self._with_fallback(self._expand(candidates, centre) if len(candidates) else candidates,
+                                           fallback)
             if failed:
                 far = torch.cdist(expanded[:, :3, 3], torch.stack(failed)).amin(-1) >= self.cfg.regrasp_shift_m
                 expanded = expanded[far]
@@ -401,20 +430,25 @@ class OracleTrialRunner(BasePlacement):
                 return dict(record, outcome=label, seconds=time.perf_counter() - t0)
             k = int(plan.index[0])
             record.setdefault("chosen_candidate", k)
-            ex = self._executor_cls(self.planner, 1)
+            ex = self._executor_cls(self.planner, 1, ExecutorConfig(empty_close_max_m=self.cfg.empty_close_max_m))
             ex.start(torch.ones(1, dtype=torch.bool), expanded[k:k + 1], self.q_cmd, plan.q_pre, supports, plan,
                      expected_width_m=widths[k:k + 1])
             result = run_executor(u, ex, arm_idx, self.cfg.max_grasp_steps if max_steps is None else max_steps,
                                   self._send, self.cfg.success_rule)
             openings.append(round(float(ex.opening_after_close_m[0]), 4))
+            if bool(ex.retreated[0]):  # backed out to the pre-grasp: the hand holds nothing
+                failed.append(expanded[k, :3, 3])
             if not bool(ex.retreated[0]) or attempt + 1 >= self.cfg.grasp_attempts:
                 break
-            failed.append(expanded[k, :3, 3])
             candidates, centre, shift = self._redetect(u, ex, candidates, centre)
             failed = [f + shift for f in failed]  # the grasps backed out of move with the target too
+            if fallback is not None:
+                fallback = fallback.clone()
+                fallback[:, :3, 3] += shift
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+        self._backed_out_tcps = failed
         return dict(record, **result, grasp_attempts=len(openings), opening_after_close_m=openings,
-                    regrasp_stopped_by=stop, seconds=time.perf_counter() - t0)
+                    regrasp_stopped_by=stop, backed_out=bool(ex.retreated[0]), seconds=time.perf_counter() - t0)
 
 
 # ---------------------------------------------------------------------- the evaluation

@@ -174,8 +174,8 @@ class BasePlacement:
     ``rm``, ``planner`` and ``tracker``; ``place_at`` sets its ``legs`` and ``q_cmd``)."""
 
     def _plannable(self, bases: torch.Tensor, grasps: torch.Tensor, supports) -> torch.Tensor:
-        """How many of ``grasps`` the planner finds feasible (IK + collision + lift) from each base, arm
-        at the ready pose. Shape: (M, 4, 4), (V, 4, 4) -> (M,) long."""
+        """Which of ``grasps`` the planner finds feasible (IK + collision + lift) from each base, arm at the
+        ready pose. Shape: (M, 4, 4), (V, 4, 4) -> (M, V) bool."""
         from quadwbg_ms.control.manipulation import with_floor
         from quadwbg_ms.control.manipulation.planning import arm_ready_qpos
         from quadwbg_ms.reach.supports import SupportBoxes
@@ -186,7 +186,7 @@ class BasePlacement:
                                     supports.valid.expand(m, -1))
         plan = self.planner.plan(arm_ready_qpos(m), grasps[None].expand(m, -1, -1, -1), bases,
                                  with_floor(supports, m))
-        return (plan.candidate_failure == 0).sum(-1)
+        return plan.candidate_failure == 0
 
     def base_choices(self, u, height_m: float, generator: torch.Generator, supports=None) -> list[dict]:
         """Bases to place the robot at, best first (at most ``max_placements``, >= 0.1 m apart).
@@ -224,7 +224,7 @@ class BasePlacement:
             if m > 0:
                 idx = idx[:m]
                 variants = oracle_variants(name, target, centre[0, :2], tilt)
-                score = self._plannable(world[idx], variants, supports)
+                score = self._plannable(world[idx], variants, supports).sum(-1)
                 n_var = len(variants)
             else:
                 idx, score, n_var = idx[:1], torch.zeros(1, dtype=torch.long), 0
@@ -307,23 +307,27 @@ class BasePlacement:
         the blocks scanned) the first in that order. ``supports``: the support box (None on the floor).
         On the 0.75 m table every oracle variant of a thin box or a small bowl is out of reach from the
         nearest checked candidates, which are then no better than the others: only the detected grasps tell
-        them apart."""
+        them apart. ``carried`` (with ``PickupOracleConfig.carry_grasps``): the grasps that made the choice, the
+        planner's fallback there."""
         pool, first = choices[0]["pool"], choices[0]
         keep = torch.stack([torch.linalg.norm(pool[:, :3, 3] - t, dim=-1) >= 0.1 for t in tried]).all(0)
         if not bool(keep.any()):
             return None
         checked = torch.arange(len(pool)) < first.get("checked", len(pool))
         order = torch.cat([torch.where(keep & checked)[0], torch.where(keep & ~checked)[0]])
-        j, label = int(order[0]), "next"
+        j, label, carried = int(order[0]), "next", None
         if grasps is not None and len(grasps) > 0:
             block = max(1, self.cfg.base_check_candidates)
             for start in range(0, min(len(order), block * max(1, self.cfg.next_base_blocks)), block):
                 idx = order[start:start + block]
-                score = self._plannable(pool[idx], grasps, supports)
+                feasible = self._plannable(pool[idx], grasps, supports)
+                score = feasible.sum(-1)
                 if int(score.max()) > 0:
-                    j, label = int(idx[int(score.argmax())]), f"{int(score.max())}/{len(grasps)} detected"
+                    best = int(score.argmax())
+                    j, label = int(idx[best]), f"{int(score.max())}/{len(grasps)} detected"
+                    carried = grasps[feasible[best]] if self.cfg.carry_grasps else None
                     break
-        return dict(kind=first["kind"], base=pool[j][None], plannable=label,
+        return dict(kind=first["kind"], base=pool[j][None], plannable=label, carried=carried,
                     gorm_reachability=float(first["pool_reachability"][j]))
 
     def settle_object(self, u) -> int:

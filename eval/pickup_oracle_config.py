@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from quadwbg_ms.control.manipulation import PlannerConfig
+    from quadwbg_ms.perception import PerceptionConfig
 
 
 @dataclass
@@ -19,6 +20,12 @@ class PickupOracleConfig:
     """Planning steps of tracking before giving up on a switch (each: 8 env steps + one detection)."""
     settle_steps: int = 25
     """Env steps standing still after the placement before the first frame."""
+    detector_width_margin_m: float | None = 0.003
+    """The grasp detector's clearance on each side of the outermost contacts
+    (``GraspDetectorConfig.width_margin_m``, 0.005 by default; None: the default): the Z1 opens 85 mm, so
+    with 5 mm a side the detector fits nothing wider than 75 mm, and it closed the thin gelatin (73 mm) and
+    pudding (75 mm) boxes only across their corners or not at all. On the table, seeds 100-129, Square Box
+    26 -> 29 of 30 with 3 mm. The fingers still approach fully open."""
     max_candidates: int = 12
     """Detected grasps passed to the switch and the planner (best scores first)."""
     max_grasp_steps: int = 450
@@ -30,6 +37,10 @@ class PickupOracleConfig:
     detection is pooled with the earlier grasps (moved with the target's centre estimate: the object may
     have been nudged), and the best feasible grasp at least ``regrasp_shift_m`` from the ones backed out of
     is executed. 1: one grasp, as before."""
+    empty_close_max_m: float = 0.0055
+    """The executor's ``ExecutorConfig.empty_close_max_m`` (m; 0.004 by default): a gelatin box's corner
+    pinched between the pads on the table closed to 4.9 mm and slipped in the lift (seed 115); a cup's rim
+    held across its wall closes at about 7 mm."""
     regrasp_shift_m: float = 0.02
     """Smallest TCP distance of the next attempt's grasp from the one backed out of (m)."""
     max_pool: int = 24
@@ -55,6 +66,11 @@ class PickupOracleConfig:
     within this of horizontal go first, each part in the detector's order (:func:`rank_candidates`); 0: off
     (the detector's order). The slim drill on the table, closing lines 30-45 deg from level on its body,
     turned out of the pads 8 cm into the lift (seeds 104, 109; Drill on the table 26 -> 27 of 30 with it)."""
+    level_first_copies: bool = True
+    """The level-first order (``level_first_deg``) also over the candidates as the planner gets them (deeper,
+    backed-off and tilted copies included, :func:`level_first`): the planner executes the first feasible
+    one. A jello box on the table (seed 104) had its level top-down grasps out of reach and their tilted
+    copies feasible, but a grasp closing 43 deg across its top edge went first and slipped."""
     push_in_m: tuple[float, ...] = (0.03,)
     """Extra depths along the approach (m) of deeper copies of top-down candidates (approach within 45 deg of
     straight down) whose TCP stays at or above the centre estimate when pushed in, each tried just before
@@ -111,6 +127,17 @@ class PickupOracleConfig:
     """Blocks of ``base_check_candidates`` GORM candidates the next base choice scans, in order, for one from
     which the planner can execute a grasp detected at the last base (1: the checked candidates only, unless
     they are all within 0.1 m of the bases tried)."""
+    carry_grasps: bool = True
+    """At a next base chosen on the last attempt's candidates (:attr:`next_base_blocks`), those the planner found
+    feasible from it are tried after the new detection's grasps, and the detected grasps' widths are kept for
+    the empty-close check (the object has not been touched). The new frames' grasps alone were all out of
+    reach there in table Square Box trials (seeds 121, 125): seen from the new base, the detector gave a thin box
+    other straight-down grasps. False: perception starts over."""
+    next_base_after_backing_out: bool = True
+    """When the hand backed out of the last grasp it executed at a base (an empty close, no other feasible
+    grasp there), the next base is tried as when nothing was executed, scored on that base's candidates
+    less those backed out of (a gelatin box on the table, seed 115: its corner pinched to 4.9 mm; False:
+    the trial ends ``missed``)."""
     lift_m: float = 0.4725
     """Lift of the grasp pose, world up (m; the planner's ``PlannerConfig.lift_m``, 0.42 by default), with
     its waypoints at the planner's default spacing (5.25 cm: the first eight are the default line, so a
@@ -133,3 +160,14 @@ def planner_config(lift_m: float) -> PlannerConfig:
     pc = PlannerConfig()
     spacing = pc.lift_m / pc.lift_waypoints
     return replace(pc, lift_m=float(lift_m), lift_waypoints=max(1, round(lift_m / spacing)))
+
+
+def perception_config(width_margin_m: float | None = None) -> PerceptionConfig:
+    """The perception's default settings (``PerceptionConfig``), the grasp detector's ``width_margin_m`` set
+    where given."""
+    from dataclasses import replace
+
+    from quadwbg_ms.perception import PerceptionConfig
+
+    pc = PerceptionConfig()
+    return pc if width_margin_m is None else replace(pc, grasp=replace(pc.grasp, width_margin_m=float(width_margin_m)))

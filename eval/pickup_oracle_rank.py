@@ -66,6 +66,18 @@ def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: tor
     order = torch.sort(key, stable=True).indices
     return grasps_world[order], ok[order], reach[order]
 
+def level_first(grasps_world: torch.Tensor, centre: torch.Tensor, near_centre_m: float, level_max_rad: float
+                ) -> torch.Tensor:
+    """The grasps with those near the centre estimate (TCP within ``near_centre_m``) whose closing axis is
+    within ``level_max_rad`` of horizontal moved to the front, the order kept within both parts: the
+    planner executes the first feasible one, and a level copy (backed off, or leaning about its level
+    closing axis) then goes before an unmoved grasp closing diagonally across a box's top edge.
+    Shape: (K, 4, 4), (3,) -> (K, 4, 4)."""
+    near = torch.linalg.norm(grasps_world[:, :3, 3] - centre.to(grasps_world), dim=-1) <= near_centre_m
+    level = grasps_world[:, 2, 1].abs() <= math.sin(level_max_rad)
+    return grasps_world[torch.sort((~(near & level)).long(), stable=True).indices]
+
+
 def source_widths(candidates: torch.Tensor, sources: torch.Tensor, widths: torch.Tensor, tol_m: float = 2e-3,
                   min_cos: float = 0.999) -> torch.Tensor:
     """The width of the detection each candidate derives from: the first source whose closing axis (y) is the
