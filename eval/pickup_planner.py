@@ -62,17 +62,9 @@ REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slip
 
 @dataclass
 class PickupPlannerConfig(PickupOracleConfig):
-    """Settings of the planner-driven pick-up evaluation (the oracle's, plus the episode)."""
+    """Settings of the planner-driven pick-up evaluation: the oracle's (since session 18 also its level-first
+    order, the detector's 3 mm margin and the 5.5 mm empty-close limit), plus the episode."""
 
-    level_first_deg: float = 0.0
-    """The oracle's level-first ranking (``PickupOracleConfig.level_first_deg``), off here: the planner
-    runs have not been measured with it (session 17's benchmark ran without it)."""
-    detector_width_margin_m: float | None = None
-    """The oracle's narrower detector margin (``PickupOracleConfig.detector_width_margin_m``), not taken
-    here: the planner runs have not been measured with it (the detector's default)."""
-    empty_close_max_m: float = 0.004
-    """The oracle's wider empty-close limit (``PickupOracleConfig.empty_close_max_m``), not taken here: the
-    planner runs have not been measured with it (the executor's default)."""
     high_level_steps: int = 150
     """Episode length in high-level steps (8 env steps each), the paper's 150."""
     detect_within_m: float = 1.6

@@ -95,7 +95,7 @@ def test_earlier_placements_list_only_the_attempts_before_the_result():
 
     runner._next_base = next_base
     outcomes = iter(["unreachable", "no_grasp"])
-    runner._attempt = lambda u, rec, h, t0: (dict(rec, outcome=next(outcomes)), torch.zeros(3, 4, 4))
+    runner._attempt = lambda u, rec, h, t0, carried: (dict(rec, outcome=next(outcomes)), torch.zeros(3, 4, 4))
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr("quadwbg_ms.eval.pickup_oracle._support_boxes", lambda u, h: None)
         rec = runner.run_trial(env, 7, 0.0)
@@ -402,20 +402,25 @@ def test_next_base_scans_past_the_checked_candidates_for_one_that_plans_a_detect
     plannable = {0.6: 1, 0.8: 3, 1.0: 4}  # how many of the 5 grasps each base executes (others: none)
     scored = []
 
-    def fake(bases, g, supports):
+    def fake(bases, g, supports):  # base m executes the first plannable[m] grasps
         scored.append([round(float(x), 1) for x in bases[:, 0, 3]])
         assert g is grasps and supports is None
-        return torch.tensor([plannable.get(round(float(x), 1), 0) for x in bases[:, 0, 3]])
+        n = torch.tensor([plannable.get(round(float(x), 1), 0) for x in bases[:, 0, 3]])
+        return torch.arange(len(g))[None] < n[:, None]
 
     runner._plannable = fake
     runner.cfg = PickupOracleConfig(base_check_candidates=2, next_base_blocks=3)
     nxt = runner._next_base(choices, tried, None, grasps)
     assert float(nxt["base"][0, 0, 3]) == pytest.approx(0.8) and nxt["plannable"] == "3/5 detected"
     assert scored == [[0.2, 0.4], [0.6, 0.8]]  # checked first; the best of the first block with a plannable base
+    assert nxt["carried"] is not None and torch.equal(nxt["carried"], grasps[:3])  # those that made the choice
+    runner.cfg = PickupOracleConfig(base_check_candidates=2, next_base_blocks=3, carry_grasps=False)
+    assert runner._next_base(choices, tried, None, grasps)["carried"] is None
     scored.clear()
     runner.cfg = PickupOracleConfig(base_check_candidates=2, next_base_blocks=1)
     nxt = runner._next_base(choices, tried, None, grasps)
     assert float(nxt["base"][0, 0, 3]) == pytest.approx(0.2) and nxt["plannable"] == "next"
+    assert nxt["carried"] is None
     assert scored == [[0.2, 0.4]]
     plannable.clear()
     runner.cfg = PickupOracleConfig(base_check_candidates=2, next_base_blocks=5)
@@ -448,7 +453,8 @@ def test_a_grasp_backed_out_of_is_followed_by_the_best_feasible_one_away_from_it
     started = []
 
     class FakeExecutor:
-        def __init__(self, planner, n):
+        def __init__(self, planner, n, config):
+            assert config.empty_close_max_m == runner.cfg.empty_close_max_m
             self.q_cmd = torch.ones(1, 6, dtype=DT)
             self.retreated = torch.tensor([not started])  # the first one backs out
             self.opening_after_close_m = torch.tensor([0.001 if not started else 0.028], dtype=DT)
@@ -566,3 +572,121 @@ def test_level_closing_lines_go_first_among_the_near_grasps_only():
     assert xs == [0.02, 0.01, 0.03, 0.0, 0.1, 0.2]  # near reachable: level, then tilted; near unreachable; far
     ordered, _, _ = rank_candidates(g, reach, centre, 0.65, 0.06)
     assert [round(float(x), 2) for x in ordered[:, 0, 3]] == [0.01, 0.02, 0.03, 0.0, 0.1, 0.2]
+
+
+def test_level_first_moves_near_level_copies_before_the_diagonal_ones():
+    """Over the planner's expanded list, near grasps closing within the angle of horizontal go first (a
+    leaning copy of a level top-down grasp before an unmoved grasp closing across a box's edge); the order
+    is kept within both parts, and far level grasps stay where they were."""
+    import math
+
+    from quadwbg_ms.eval.pickup_oracle_rank import level_first
+    from quadwbg_ms.reach.so3 import make_pose
+
+    down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
+
+    def grasp(x, roll):
+        c, s = math.cos(roll), math.sin(roll)
+        rot_x = torch.tensor([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]], dtype=DT)
+        return make_pose(rot_x @ down, torch.tensor([x, 0.0, 0.0], dtype=DT))
+
+    g = torch.stack([grasp(0.01, 0.75), grasp(0.02, 0.6), grasp(0.2, 0.0), grasp(0.03, 0.0), grasp(0.04, 0.2)])
+    out = level_first(g, torch.zeros(3, dtype=DT), 0.06, math.radians(20))
+    assert [round(float(x), 2) for x in out[:, 0, 3]] == [0.03, 0.04, 0.01, 0.02, 0.2]
+    assert torch.equal(level_first(g, torch.zeros(3, dtype=DT), 0.06, math.radians(1)), g[[3, 0, 1, 2, 4]])
+
+
+def test_trial_goes_to_the_next_base_after_backing_out_of_every_grasp():
+    """A placement whose grasps were all backed out of (the hand holds nothing) is followed by the next base,
+    scored on that attempt's candidates; the grasps chosen there are carried into the next attempt with the
+    detections' widths. With ``next_base_after_backing_out=False`` the trial ends at the first."""
+    base = torch.eye(4, dtype=DT)[None]
+    carried = torch.eye(4, dtype=DT)[None].repeat(2, 1, 1)
+    for go_on in (True, False):
+        runner = object.__new__(OracleTrialRunner)
+        runner.cfg = PickupOracleConfig(max_placements=3, next_base_after_backing_out=go_on)
+        runner._seen_grasps = ("widths table",)
+        u = SimpleNamespace(object_instance=["gelatin_box"])
+        env = SimpleNamespace(reset=lambda seed, options=None: None, unwrapped=u)
+        runner.settle_object = lambda u: 100
+        runner.base_choices = lambda u, h, gen, supports: [dict(base=base)]
+        runner.place_at = lambda u, choice: dict(gorm_target="side_centre")
+        runner._next_base = lambda choices, tried, supports, grasps: dict(base=base + 0.2, carried=carried)
+        got = []
+        results = iter([dict(outcome="missed", executed=True, backed_out=True),
+                        dict(outcome="success", executed=True, backed_out=False)])
+
+        def attempt(u, rec, h, t0, carry):
+            got.append(carry)
+            return dict(rec, **next(results)), torch.zeros(3, 4, 4)
+
+        runner._attempt = attempt
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr("quadwbg_ms.eval.pickup_oracle._support_boxes", lambda u, h: None)
+            rec = runner.run_trial(env, 7, 0.75)
+        if go_on:
+            assert rec["outcome"] == "success" and rec["placement"] == 2
+            assert [e["outcome"] for e in rec["earlier_placements"]] == ["missed"]
+            assert got[0] is None and got[1][0] is carried and got[1][1] == ("widths table",)
+        else:
+            assert rec["outcome"] == "missed" and rec["placement"] == 1 and len(got) == 1
+
+
+def test_carried_grasps_are_tried_after_the_new_detections_and_move_with_the_target():
+    """``_grasp`` with grasps carried from the last base: the planner gets this base's expanded candidates,
+    then the carried ones; after backing out, the carried ones are shifted with the target's centre."""
+    from quadwbg_ms.control.manipulation import GraspFailure
+    from quadwbg_ms.reach.so3 import make_pose
+
+    side = torch.eye(3, dtype=DT)
+    own = torch.stack([make_pose(side, torch.tensor([0.0, 0.0, 0.8], dtype=DT))])
+    fallback = torch.stack([make_pose(side, torch.tensor([x, 0.0, 0.8], dtype=DT)) for x in (0.3, 0.4)])
+    runner = object.__new__(OracleTrialRunner)
+    runner.cfg = PickupOracleConfig(push_in_m=(), back_off_m=(), tilt_rad=(), palm_margin_m=-1.0, grasp_attempts=2)
+    runner.q_cmd = torch.zeros(1, 6, dtype=DT)
+    runner._seen_grasps, runner._cloud_world = None, None
+    planned = []
+
+    def plan(q_now, cands, base, supports):
+        planned.append(cands[0].clone())
+        return SimpleNamespace(failure=torch.tensor([int(GraspFailure.NONE)]), index=torch.tensor([1]),
+                               candidate_failure=torch.zeros(1, len(cands[0]), dtype=torch.long),
+                               q_pre=torch.zeros(1, 6, dtype=DT))
+
+    class BacksOut:
+        def __init__(self, planner, n, config):
+            self.q_cmd, self.retreated = torch.ones(1, 6, dtype=DT), torch.tensor([True])
+            self.opening_after_close_m = torch.tensor([0.0], dtype=DT)
+
+        def start(self, *a, **k):
+            pass
+
+    runner.planner, runner._executor_cls = SimpleNamespace(plan=plan), BacksOut
+    shift = torch.tensor([0.0, 0.05, 0.0], dtype=DT)
+    runner._redetect = lambda u, ex, cands, centre: (cands, centre, shift)
+    u = SimpleNamespace(base_pose=SimpleNamespace(raw_pose=torch.tensor([[0.0, 0, 0, 1, 0, 0, 0]])))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("quadwbg_ms.eval.pickup_oracle.run_executor",
+                   lambda u, ex, arm_idx, steps, send, rule: dict(outcome="missed", executed=True))
+        rec = runner._grasp(u, {}, own, torch.eye(4, dtype=DT)[None], None, None, 0.0, fallback=fallback)
+    assert torch.allclose(planned[0], torch.cat([own, fallback]))
+    # second try: this base's grasps as the (fake) new detection returned them, then the carried one not
+    # backed out of, moved 5 cm with the target
+    assert [tuple(round(float(v), 2) for v in p[:3, 3]) for p in planned[1]] == [(0.0, 0.0, 0.8), (0.4, 0.05, 0.8)]
+    assert rec["backed_out"] is True and rec["grasp_attempts"] == 2
+    assert len(runner._backed_out_tcps) == 2
+
+
+def test_pickup_runs_set_the_detector_margin_and_nothing_else():
+    from dataclasses import replace
+
+    from quadwbg_ms.eval.pickup_oracle_config import perception_config
+    from quadwbg_ms.eval.pickup_planner import PickupPlannerConfig
+    from quadwbg_ms.perception import PerceptionConfig
+
+    oracle = perception_config(PickupOracleConfig().detector_width_margin_m)
+    assert oracle.grasp.width_margin_m == pytest.approx(0.003)
+    assert PickupPlannerConfig().detector_width_margin_m == PickupOracleConfig().detector_width_margin_m
+    default = PerceptionConfig()
+    assert perception_config(None) == default
+    assert oracle == replace(default, grasp=replace(default.grasp, width_margin_m=0.003))  # only the margin
