@@ -616,7 +616,7 @@ def test_trial_goes_to_the_next_base_after_backing_out_of_every_grasp():
         results = iter([dict(outcome="missed", executed=True, backed_out=True),
                         dict(outcome="success", executed=True, backed_out=False)])
 
-        def attempt(u, rec, h, t0, carry):
+        def attempt(u, rec, h, t0, carry, got=got, results=results):
             got.append(carry)
             return dict(rec, **next(results)), torch.zeros(3, 4, 4)
 
