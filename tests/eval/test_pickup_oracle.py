@@ -78,6 +78,20 @@ def test_box_centre_is_the_middle_of_the_top_view_rectangle():
     assert float(torch.linalg.norm(pts.mean(0)[:2] - true)) > 0.03
 
 
+def _all_feasible_planner(planned: list, index: int):
+    """A fake ``GraspPlanner.plan`` finding every candidate feasible and choosing ``index``; it keeps the
+    candidates it got in ``planned``."""
+    from quadwbg_ms.control.manipulation import GraspFailure
+
+    def plan(q_now, cands, base, supports):
+        planned.append(cands[0].clone())
+        return SimpleNamespace(failure=torch.tensor([int(GraspFailure.NONE)]), index=torch.tensor([index]),
+                               candidate_failure=torch.zeros(1, len(cands[0]), dtype=torch.long),
+                               q_pre=torch.zeros(1, 6, dtype=DT))
+
+    return plan
+
+
 def test_earlier_placements_list_only_the_attempts_before_the_result():
     runner = object.__new__(OracleTrialRunner)
     runner.cfg = PickupOracleConfig(max_placements=2)
@@ -432,7 +446,6 @@ def test_a_grasp_backed_out_of_is_followed_by_the_best_feasible_one_away_from_it
     """``_grasp`` with a fake planner and executor: the first grasp closes on nothing and backs out; after
     the new detection the planner gets only candidates 2 cm or more from it, and the second grasp's result
     is the trial's, with both openings logged."""
-    from quadwbg_ms.control.manipulation import GraspFailure
     from quadwbg_ms.reach.so3 import make_pose
 
     down = torch.tensor([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]], dtype=DT)
@@ -442,13 +455,7 @@ def test_a_grasp_backed_out_of_is_followed_by_the_best_feasible_one_away_from_it
     runner.q_cmd = torch.zeros(1, 6, dtype=DT)
     runner._seen_grasps = (grasps, torch.full((3,), 0.03, dtype=DT))
     planned = []
-
-    def plan(q_now, cands, base, supports):
-        planned.append(cands[0].clone())
-        return SimpleNamespace(failure=torch.tensor([int(GraspFailure.NONE)]), index=torch.tensor([0]),
-                               candidate_failure=torch.zeros(1, len(cands[0]), dtype=torch.long),
-                               q_pre=torch.zeros(1, 6, dtype=DT))
-
+    plan = _all_feasible_planner(planned, 0)
     runner.planner = SimpleNamespace(plan=plan)
     started = []
 
@@ -635,7 +642,6 @@ def test_trial_goes_to_the_next_base_after_backing_out_of_every_grasp():
 def test_carried_grasps_are_tried_after_the_new_detections_and_move_with_the_target():
     """``_grasp`` with grasps carried from the last base: the planner gets this base's expanded candidates,
     then the carried ones; after backing out, the carried ones are shifted with the target's centre."""
-    from quadwbg_ms.control.manipulation import GraspFailure
     from quadwbg_ms.reach.so3 import make_pose
 
     side = torch.eye(3, dtype=DT)
@@ -646,13 +652,7 @@ def test_carried_grasps_are_tried_after_the_new_detections_and_move_with_the_tar
     runner.q_cmd = torch.zeros(1, 6, dtype=DT)
     runner._seen_grasps, runner._cloud_world = None, None
     planned = []
-
-    def plan(q_now, cands, base, supports):
-        planned.append(cands[0].clone())
-        return SimpleNamespace(failure=torch.tensor([int(GraspFailure.NONE)]), index=torch.tensor([1]),
-                               candidate_failure=torch.zeros(1, len(cands[0]), dtype=torch.long),
-                               q_pre=torch.zeros(1, 6, dtype=DT))
-
+    plan = _all_feasible_planner(planned, 1)
     class BacksOut:
         def __init__(self, planner, n, config):
             self.q_cmd, self.retreated = torch.ones(1, 6, dtype=DT), torch.tensor([True])
