@@ -25,8 +25,8 @@ class PickupOracleConfig:
     (``GraspDetectorConfig.width_margin_m``, 0.005 by default; None: the default): the Z1 opens 85 mm, so
     with 5 mm a side the detector fits nothing wider than 75 mm, and it closed the thin gelatin (73 mm) and
     pudding (75 mm) boxes only across their corners or not at all. On the table, seeds 100-129, Square Box
-    26 -> 29 of 30 with 3 mm. The fingers still approach fully open. The planner pick-up runs take it too
-    (session 18); ``quadwbg eval grasp`` keeps the detector's default."""
+    26 -> 29 of 30 with 3 mm. The fingers still approach fully open. The planner pick-up runs and
+    ``quadwbg eval grasp`` keep the detector's default (``PickupPlannerConfig.detector_width_margin_m``)."""
     max_candidates: int = 12
     """Detected grasps passed to the switch and the planner (best scores first)."""
     max_grasp_steps: int = 450
@@ -41,7 +41,7 @@ class PickupOracleConfig:
     empty_close_max_m: float = 0.0055
     """The executor's ``ExecutorConfig.empty_close_max_m`` (m; 0.004 by default): a gelatin box's corner
     pinched between the pads on the table closed to 4.9 mm and slipped in the lift (seed 115); a cup's rim
-    held across its wall closes at about 7 mm. The planner pick-up runs take it too (session 18)."""
+    held across its wall closes at about 7 mm. The planner pick-up runs keep 4 mm."""
     regrasp_shift_m: float = 0.02
     """Smallest TCP distance of the next attempt's grasp from the one backed out of (m)."""
     max_pool: int = 24

@@ -62,8 +62,18 @@ REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slip
 
 @dataclass
 class PickupPlannerConfig(PickupOracleConfig):
-    """Settings of the planner-driven pick-up evaluation: the oracle's (since session 18 also its level-first
-    order, the detector's 3 mm margin and the 5.5 mm empty-close limit), plus the episode."""
+    """Settings of the planner-driven pick-up evaluation (the oracle's, plus the episode)."""
+
+    level_first_deg: float = 0.0
+    """The oracle's level-first ranking (``PickupOracleConfig.level_first_deg``), off here: session 17's
+    benchmark ran without it, and session 18's with it (and the two settings below) was lower (GORM 123
+    against 132 of 140; not paired, see the README)."""
+    detector_width_margin_m: float | None = None
+    """The oracle's narrower detector margin (``PickupOracleConfig.detector_width_margin_m``), not taken
+    here (the detector's default; see ``level_first_deg``)."""
+    empty_close_max_m: float = 0.004
+    """The oracle's wider empty-close limit (``PickupOracleConfig.empty_close_max_m``), not taken here (the
+    executor's default; see ``level_first_deg``)."""
 
     high_level_steps: int = 150
     """Episode length in high-level steps (8 env steps each), the paper's 150."""

@@ -677,7 +677,7 @@ def test_carried_grasps_are_tried_after_the_new_detections_and_move_with_the_tar
     assert len(runner._backed_out_tcps) == 2
 
 
-def test_pickup_runs_set_the_detector_margin_and_nothing_else():
+def test_oracle_run_sets_the_detector_margin_and_nothing_else():
     from dataclasses import replace
 
     from quadwbg_ms.eval.pickup_oracle_config import perception_config
@@ -686,7 +686,6 @@ def test_pickup_runs_set_the_detector_margin_and_nothing_else():
 
     oracle = perception_config(PickupOracleConfig().detector_width_margin_m)
     assert oracle.grasp.width_margin_m == pytest.approx(0.003)
-    assert PickupPlannerConfig().detector_width_margin_m == PickupOracleConfig().detector_width_margin_m
     default = PerceptionConfig()
-    assert perception_config(None) == default
+    assert perception_config(PickupPlannerConfig().detector_width_margin_m) == default  # the planner runs
     assert oracle == replace(default, grasp=replace(default.grasp, width_margin_m=0.003))  # only the margin
