@@ -103,7 +103,7 @@ class OracleTrialRunner(BasePlacement):
     """The detected grasps of this attempt so far (world TCP poses (K, 4, 4), newest first) and the target's
     extent between their pads (the detector's width less its margins, m; (K,)), for the executor's
     empty-close check; reset by :meth:`_forget_grasps`."""
-    _backed_out_tcps: list[torch.Tensor] = []
+    _backed_out_tcps: tuple[torch.Tensor, ...] = ()
     """TCP positions (world) of the grasps the last :meth:`_grasp` backed out of (moved with the target)."""
     _support_top_m: float | None = None
     """Height of the top the target rests on (m), set per attempt; None: the centre estimate uses the seen
@@ -158,12 +158,17 @@ class OracleTrialRunner(BasePlacement):
             rec, candidates = self._attempt(u, dict(record, placement=i + 1, **self.place_at(u, choice)), height_m,
                                             t0, carried)
             attempts.append(rec)
-            if rec.get("executed") and not (rec.get("backed_out") and self.cfg.next_base_after_backing_out):
+            if self._holds_or_ended(rec):
                 break
             # nothing touched yet (no grasp, or nothing the planner could solve): the next base
         earlier = [{k: r.get(k) for k in ("outcome", "gorm_target", "base_plannable", "plan_failure")}
                    for r in attempts[:-1]]
         return self._with_rules(dict(attempts[-1], earlier_placements=earlier))
+
+    def _holds_or_ended(self, rec: dict) -> bool:
+        """Whether the attempt ``rec`` ends the trial: a grasp was executed, and the hand did not back out of
+        it (``next_base_after_backing_out``: then the next base is tried as when nothing was executed)."""
+        return bool(rec.get("executed")) and not (rec.get("backed_out") and self.cfg.next_base_after_backing_out)
 
     def _with_rules(self, rec: dict) -> dict:
         """:func:`with_rules` under ``cfg.success_rule``."""
@@ -246,7 +251,7 @@ class OracleTrialRunner(BasePlacement):
         rec = self._grasp(u, record, candidates, base, supports, arm_idx, t0, centre=centre, fallback=fallback)
         # the next base (only when nothing is held: nothing executed, or every grasp backed out of) is scored
         # on the grasps the planner got here, less those backed out of
-        if rec.get("executed") and not (rec.get("backed_out") and self.cfg.next_base_after_backing_out):
+        if self._holds_or_ended(rec):
             return rec, None
         expanded = self._with_fallback(self._expand(candidates, centre), fallback)
         if rec.get("backed_out") and self._backed_out_tcps:
@@ -327,9 +332,11 @@ class OracleTrialRunner(BasePlacement):
     def _expand(self, candidates: torch.Tensor, centre: torch.Tensor | None) -> torch.Tensor:
         """The ranked candidates as the planner gets them: with deeper copies (``push_in_m``) when the
         target's centre estimate ``centre`` is given, the palm's clearance, then backed-off copies, then
-        the tilted top-down ones."""
+        the tilted top-down ones (none: nothing detected at this base, only grasps carried to it)."""
         from quadwbg_ms.control.manipulation.planning import offset_along_approach
 
+        if len(candidates) == 0:
+            return candidates
         # the same grasps backed off along the approach, tried after all of them (a grasp whose fingers
         # touch the support or the floor in the collision model may be feasible a little shallower)
         # (only those whose pads keep the target: backed off a handle's corner, they pinch its edge)
@@ -383,8 +390,7 @@ class OracleTrialRunner(BasePlacement):
         shift = torch.zeros(3, dtype=DT)
         if centre_now is not None and centre is not None:
             shift = centre_now - centre
-            candidates = candidates.clone()
-            candidates[:, :3, 3] += shift
+            candidates = _moved(candidates, shift)
             if self._seen_grasps is not None:  # the earlier detections move with them (their widths stay)
                 seen, fresh = self._seen_grasps[0].clone(), 0 if grasps_world is None else len(grasps_world)
                 seen[fresh:, :3, 3] += shift
@@ -403,8 +409,7 @@ class OracleTrialRunner(BasePlacement):
 
         result, openings, failed, stop = None, [], [], None
         for attempt in range(max(1, self.cfg.grasp_attempts)):
-            expanded = self._with_fallback(self._expand(candidates, centre) if len(candidates) else candidates,
-                                           fallback)
+            expanded = self._with_fallback(self._expand(candidates, centre), fallback)
             if failed:
                 far = torch.cdist(expanded[:, :3, 3], torch.stack(failed)).amin(-1) >= self.cfg.regrasp_shift_m
                 expanded = expanded[far]
@@ -442,13 +447,18 @@ class OracleTrialRunner(BasePlacement):
                 break
             candidates, centre, shift = self._redetect(u, ex, candidates, centre)
             failed = [f + shift for f in failed]  # the grasps backed out of move with the target too
-            if fallback is not None:
-                fallback = fallback.clone()
-                fallback[:, :3, 3] += shift
+            fallback = None if fallback is None else _moved(fallback, shift)
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
-        self._backed_out_tcps = failed
+        self._backed_out_tcps = tuple(failed)
         return dict(record, **result, grasp_attempts=len(openings), opening_after_close_m=openings,
                     regrasp_stopped_by=stop, backed_out=bool(ex.retreated[0]), seconds=time.perf_counter() - t0)
+
+
+def _moved(poses: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """A copy of the poses translated by ``shift`` (world; the target's move). Shape: (K, 4, 4), (3,)."""
+    out = poses.clone()
+    out[:, :3, 3] += shift
+    return out
 
 
 # ---------------------------------------------------------------------- the evaluation

@@ -59,12 +59,12 @@ def rank_candidates(grasps_world: torch.Tensor, reach: torch.Tensor, centre: tor
     levered = torch.zeros_like(near) if centre is None else \
         ~near & (closing_lever_m(grasps_world, centre if lever_centre is None else lever_centre) > far_max_lever_m)
     # groups (near, reachable) first; the far groups by lever, then distance to the centre (closest first)
-    tilted = torch.zeros_like(near) if level_max_rad is None else \
-        grasps_world[:, 2, 1].abs().to(reach) > math.sin(level_max_rad)
+    tilted = torch.zeros_like(near) if level_max_rad is None else ~closing_is_level(grasps_world, level_max_rad)
     key = 10.0 * (2 * (~near).long() + (~ok).long()).to(reach) + 5.0 * levered.to(reach) + \
         torch.where(near, tilted.to(reach), dist.clamp(max=4.0))
     order = torch.sort(key, stable=True).indices
     return grasps_world[order], ok[order], reach[order]
+
 
 def level_first(grasps_world: torch.Tensor, centre: torch.Tensor, near_centre_m: float, level_max_rad: float
                 ) -> torch.Tensor:
@@ -74,8 +74,13 @@ def level_first(grasps_world: torch.Tensor, centre: torch.Tensor, near_centre_m:
     closing axis) then goes before an unmoved grasp closing diagonally across a box's top edge.
     Shape: (K, 4, 4), (3,) -> (K, 4, 4)."""
     near = torch.linalg.norm(grasps_world[:, :3, 3] - centre.to(grasps_world), dim=-1) <= near_centre_m
-    level = grasps_world[:, 2, 1].abs() <= math.sin(level_max_rad)
+    level = closing_is_level(grasps_world, level_max_rad)
     return grasps_world[torch.sort((~(near & level)).long(), stable=True).indices]
+
+
+def closing_is_level(grasps_world: torch.Tensor, level_max_rad: float) -> torch.Tensor:
+    """Whether each grasp's closing axis (y) is within ``level_max_rad`` of horizontal. Shape: (K, 4, 4) -> (K,)."""
+    return grasps_world[:, 2, 1].abs() <= math.sin(level_max_rad)
 
 
 def source_widths(candidates: torch.Tensor, sources: torch.Tensor, widths: torch.Tensor, tol_m: float = 2e-3,

@@ -66,8 +66,9 @@ class PickupPlannerConfig(PickupOracleConfig):
 
     level_first_deg: float = 0.0
     """The oracle's level-first ranking (``PickupOracleConfig.level_first_deg``), off here: session 17's
-    benchmark ran without it, and session 18's with it (and the two settings below) was lower (GORM 123
-    against 132 of 140; not paired, see the README)."""
+    benchmark ran without it; in session 18, with it and the two settings below GORM had 123 of 140 against
+    126 without, paired on the same checkout (7 trials held only with them, 10 only without, McNemar
+    p ~ 0.63; see the README), so the planner runs keep session 17's settings."""
     detector_width_margin_m: float | None = None
     """The oracle's narrower detector margin (``PickupOracleConfig.detector_width_margin_m``), not taken
     here (the detector's default; see ``level_first_deg``)."""
