@@ -105,6 +105,8 @@ class OracleTrialRunner(BasePlacement):
     empty-close check; reset by :meth:`_forget_grasps`."""
     _backed_out_tcps: tuple[torch.Tensor, ...] = ()
     """TCP positions (world) of the grasps the last :meth:`_grasp` backed out of (moved with the target)."""
+    steps_sent: int = 0
+    """Env steps sent by :meth:`_send` so far (the clock of a step budget)."""
     _support_top_m: float | None = None
     """Height of the top the target rests on (m), set per attempt; None: the centre estimate uses the seen
     points only (see :meth:`_grasps_world`)."""
@@ -327,6 +329,7 @@ class OracleTrialRunner(BasePlacement):
 
     def _send(self, u, arm: torch.Tensor, fingers: float) -> None:
         """One env step of the grasping phase: legs held at the placement, arm and fingers as given."""
+        self.steps_sent += 1
         _step(u, self.legs, arm, fingers)
 
     def _expand(self, candidates: torch.Tensor, centre: torch.Tensor | None) -> torch.Tensor:
@@ -369,14 +372,8 @@ class OracleTrialRunner(BasePlacement):
         nothing), the new centre estimate and that move (world, (3,))."""
         from quadwbg_ms.perception import PerceptionError
         from quadwbg_ms.perception_io import frame_from_obs
-        from quadwbg_ms.robot import spec
 
-        q_to = self.q_cmd[0]
-        q_from = ex.q_cmd[0].to(q_to)
-        step_rad = ex.config.max_joint_speed_rad_s * ex.config.control_dt_s
-        n = max(1, math.ceil(float((q_to - q_from).abs().max()) / step_rad))
-        for i in range(1, n + 1 + self.cfg.settle_steps):
-            self._send(u, q_from + (q_to - q_from) * min(1.0, i / n), spec.GRIPPER.max_opening_m / 2)
+        self._arm_back(u, ex.q_cmd[0], ex.config)
         obs = u.get_obs()
         base = _pose_from_raw(u.base_pose.raw_pose.cpu())
         try:
@@ -399,16 +396,35 @@ class OracleTrialRunner(BasePlacement):
         pool = candidates if grasps_world is None else torch.cat([grasps_world, candidates])[: self.cfg.max_pool]
         return self._rank(pool, base, centre)[0], centre, shift
 
+    def _arm_back(self, u, q_from: torch.Tensor, ex_config) -> int:
+        """Fingers open, the arm from joint pose ``q_from`` back to the tracking pose (:attr:`q_cmd`) along the
+        joint line, at the executor's joint speed (``ex_config``: its :class:`ExecutorConfig`), then
+        ``settle_steps`` there. Returns the env steps taken."""
+        from quadwbg_ms.robot import spec
+
+        q_to = self.q_cmd[0]
+        q_from = q_from.to(q_to)
+        step_rad = ex_config.max_joint_speed_rad_s * ex_config.control_dt_s
+        n = max(1, math.ceil(float((q_to - q_from).abs().max()) / step_rad))
+        for i in range(1, n + 1 + self.cfg.settle_steps):
+            self._send(u, q_from + (q_to - q_from) * min(1.0, i / n), spec.GRIPPER.max_opening_m / 2)
+        return n + self.cfg.settle_steps
+
     def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None,
                centre: torch.Tensor | None = None, fallback: torch.Tensor | None = None) -> dict:
         """Plan over the ranked candidates (:meth:`_expand`, then ``fallback``: grasps carried from the last
         base) and execute the first feasible one; when it closes on nothing or on an edge and backs out,
         detect again from the tracking pose and try the best feasible grasp at least ``regrasp_shift_m`` from
-        the ones backed out of (``grasp_attempts``)."""
+        the ones backed out of (``grasp_attempts``). ``max_steps``: env steps for all of it, the arm's way
+        back to redetect included (None: ``max_grasp_steps`` per executed grasp)."""
         from quadwbg_ms.control.manipulation import ExecutorConfig, GraspFailure
 
-        result, openings, failed, stop = None, [], [], None
+        result, openings, failed, stop, start = None, [], [], None, self.steps_sent
         for attempt in range(max(1, self.cfg.grasp_attempts)):
+            left = self.cfg.max_grasp_steps if max_steps is None else max_steps - (self.steps_sent - start)
+            if result is not None and left <= 0:
+                stop = "steps"
+                break
             expanded = self._with_fallback(self._expand(candidates, centre), fallback)
             if failed:
                 far = torch.cdist(expanded[:, :3, 3], torch.stack(failed)).amin(-1) >= self.cfg.regrasp_shift_m
@@ -438,8 +454,7 @@ class OracleTrialRunner(BasePlacement):
             ex = self._executor_cls(self.planner, 1, ExecutorConfig(empty_close_max_m=self.cfg.empty_close_max_m))
             ex.start(torch.ones(1, dtype=torch.bool), expanded[k:k + 1], self.q_cmd, plan.q_pre, supports, plan,
                      expected_width_m=widths[k:k + 1])
-            result = run_executor(u, ex, arm_idx, self.cfg.max_grasp_steps if max_steps is None else max_steps,
-                                  self._send, self.cfg.success_rule)
+            result = run_executor(u, ex, arm_idx, max(left, 0), self._send, self.cfg.success_rule)
             openings.append(round(float(ex.opening_after_close_m[0]), 4))
             if bool(ex.retreated[0]):  # backed out to the pre-grasp: the hand holds nothing
                 failed.append(expanded[k, :3, 3])
@@ -451,7 +466,8 @@ class OracleTrialRunner(BasePlacement):
             base = _pose_from_raw(u.base_pose.raw_pose.cpu())
         self._backed_out_tcps = tuple(failed)
         return dict(record, **result, grasp_attempts=len(openings), opening_after_close_m=openings,
-                    regrasp_stopped_by=stop, backed_out=bool(ex.retreated[0]), seconds=time.perf_counter() - t0)
+                    regrasp_stopped_by=stop, backed_out=bool(ex.retreated[0]), grasp_env_steps=self.steps_sent - start,
+                    seconds=time.perf_counter() - t0)
 
 
 def _moved(poses: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:

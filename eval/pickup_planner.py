@@ -120,6 +120,18 @@ class PickupPlannerConfig(PickupOracleConfig):
     """Times the switch is released when the planner finds no feasible grasp from the rest pose (the
     planner policy drives on and the switch is re-tested once the body has moved ``rearm_move_m`` or
     turned ``rearm_turn_rad`` from that pose); 0: the first plan's failure ends the trial."""
+    max_regrasps: int = 2
+    """Times a grasp that was executed and failed (``regrasp_after``) is followed by another within the
+    episode's steps: the arm goes back to the tracking pose with the fingers open, the target is searched
+    again around where it was last seen (``regrasp_search_margin_m``), the grasps detected before are
+    dropped, the switch is released and the planner drives on (the switch may latch at once). The grasp's
+    env steps and the arm's way back count against ``high_level_steps``. 0: the first executed grasp ends
+    the trial (the rule up to session 18)."""
+    regrasp_after: tuple[str, ...] = ("missed", "slipped", "collision")
+    """Failures of an executed grasp that ``max_regrasps`` retries (not ``fallen``: the robot fell)."""
+    regrasp_search_margin_m: float = 0.08
+    """Margin of the cylinder around the last tracked target cloud in which the target is searched after a
+    failed grasp (m; a slipped object falls back a few cm from where it stood)."""
     rearm_move_m: float = 0.1
     """Distance from a pose where nothing was plannable before the switch is re-tested (m)..."""
     rearm_turn_rad: float = 0.2
@@ -238,6 +250,8 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
         raise ValueError(f"grasp_start must be 'rest' or 'switch', got {cfg.grasp_start!r}")
     if cfg.max_replans < 0:
         raise ValueError(f"max_replans must be >= 0, got {cfg.max_replans}")
+    if cfg.max_regrasps < 0:
+        raise ValueError(f"max_regrasps must be >= 0, got {cfg.max_regrasps}")
     if not 0.0 <= cfg.switch_threshold <= 1.0:
         raise ValueError(f"switch_threshold must be in [0, 1], got {cfg.switch_threshold}")
     checkpoints = Path(checkpoints_dir) if checkpoints_dir else assets_dir() / "checkpoints"

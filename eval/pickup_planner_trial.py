@@ -12,6 +12,7 @@ is re-tested once the body has moved away from the pose that failed) up to ``max
 from __future__ import annotations
 
 import logging
+import math
 import time
 from pathlib import Path
 
@@ -65,6 +66,17 @@ def mask_ray_point(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, beyond_
     return ray * (float(np.median(z)) if len(z) else beyond_range_m)
 
 
+def _rules_over(executed: list[dict]) -> dict:
+    """``outcome_<rule>`` of a trial that executed these grasps: ``success`` where any of them succeeded under
+    that rule, else the last one's failure (empty: nothing)."""
+    from quadwbg_ms.tasks.pickup import SUCCESS_RULES
+
+    if not executed:
+        return {}
+    return {f"outcome_{r}": "success" if any(e.get(f"outcome_{r}") == "success" for e in executed)
+            else executed[-1].get(f"outcome_{r}", executed[-1]["outcome"]) for r in SUCCESS_RULES}
+
+
 class PlannerTrialRunner(OracleTrialRunner):
     """A trial driven by a shipped planner policy (one process; RMs, kinematics and perception built once)."""
 
@@ -90,6 +102,7 @@ class PlannerTrialRunner(OracleTrialRunner):
         """One env step with the held (gated) command, the arm and the fingers."""
         from quadwbg_ms.tasks.base import step_without_obs
 
+        self.steps_sent += 1
         step_without_obs(u, torch.cat([self._command.float().reshape(5), arm.float().reshape(6),
                                        torch.tensor([float(fingers)])]))
         if self._video is not None:
@@ -200,6 +213,16 @@ class PlannerTrialRunner(OracleTrialRunner):
         world_from_cam = self._frame_base[0] @ torch.as_tensor(self._frame_T, dtype=DT)
         return world_from_cam[:3, :3] @ torch.as_tensor(p, dtype=DT) + world_from_cam[:3, 3]
 
+    def _search_again(self) -> None:
+        """After a failed grasp that may have moved the target: tracking stops and the target is
+        re-acquired (:meth:`_perceive`) in a cylinder ``regrasp_search_margin_m`` wider than the target's
+        last tracked cloud; the grasps detected before are forgotten."""
+        self.perception.lose_target()
+        self._fresh = False
+        self._forget_grasps()
+        if self._target_world_pts is not None:
+            self._anchor = TargetAnchor.from_points(self._target_world_pts, self.cfg.regrasp_search_margin_m)
+
     def _look_at(self, u, target_world: torch.Tensor | None) -> None:
         """One look-at step on a world point, with the body's own motion fed forward: the point's
         velocity relative to the body is the change of its body-frame position over the last control
@@ -301,7 +324,7 @@ class PlannerTrialRunner(OracleTrialRunner):
         self._target_world_pts, self._anchor, self.reacquisitions, self._tracked = None, None, 0, True
         self._trace, self._last_frame, self._look_base = [], None, None
         self._forget_grasps()
-        from quadwbg_ms.control.manipulation import GraspFailure, with_floor
+        from quadwbg_ms.control.manipulation import ExecutorConfig, GraspFailure, with_floor
         from quadwbg_ms.perception import PerceptionError
         from quadwbg_ms.reach.so3 import invert_pose
         from quadwbg_ms.rl.planner_obs import planner_observation
@@ -326,7 +349,7 @@ class PlannerTrialRunner(OracleTrialRunner):
         last_action = action_from_command(NOMINAL_COMMAND)[None]
         target, target_centre, box_centre, candidates, pool = None, None, None, None, None
         detected_steps, lost, steps_run, settling = 0, 0, 0, -1
-        failed_at, attempts, step_base, result = None, [], base, None
+        failed_at, attempts, step_base, result, executed = None, [], base, None, []
         while steps_run < c.high_level_steps:
             steps_run += 1
             grasps_world, centre_world, box_now = self._grasps_world()
@@ -361,16 +384,33 @@ class PlannerTrialRunner(OracleTrialRunner):
                 at_rest = moved / 0.16 <= c.rest_speed_m_s and turned / 0.16 <= c.rest_rate_rad_s  # one step: 0.16 s
                 if settling > 0 and ((at_rest and grasps_world is not None) or settling >= c.max_settle_steps):
                     candidates, _, _ = self._rank(pool, base, box_centre)
+                    sent = self.steps_sent
                     attempt = self._grasp(u, dict(record, rest_steps=settling, at_rest=at_rest), candidates, base,
                                           supports, arm_idx, t0, max_steps=max(budget - env_steps, 0))
-                    attempts.append({k: attempt.get(k) for k in ("plan_failure", "rest_steps", "at_rest")}
-                                    | dict(step=steps_run, base=[round(float(x), 3) for x in base[0, :3, 3]]))
-                    if attempt.get("executed") or len(attempts) > c.max_replans:
+                    attempts.append({k: attempt.get(k) for k in ("plan_failure", "rest_steps", "at_rest", "outcome")}
+                                    | dict(step=steps_run, executed=bool(attempt.get("executed")),
+                                           base=[round(float(x), 3) for x in base[0, :3, 3]]))
+                    if attempt.get("executed"):
+                        executed.append(attempt)
+                        if attempt["outcome"] == "success" or attempt["outcome"] not in c.regrasp_after \
+                                or len(executed) > c.max_regrasps or env_steps + self.steps_sent - sent >= budget:
+                            result = attempt
+                            break
+                        # a failed grasp: the arm goes back, the target is searched again around where it
+                        # was last seen, the switch is released and the planner drives on
+                        self._arm_back(u, u.agent.robot.get_qpos()[0, arm_idx].to(DT), ExecutorConfig())
+                        used = self.steps_sent - sent
+                        env_steps, steps_run = env_steps + used, steps_run + math.ceil(used / 8)
+                        self._search_again()
+                        pool, failed_at = None, None
+                        base = _pose_from_raw(u.base_pose.raw_pose.cpu())
+                    elif sum(not a["executed"] for a in attempts) > c.max_replans:
                         result = attempt
                         break
-                    # nothing plannable from here: release the switch, the planner drives on
+                    else:  # nothing plannable from here: the planner drives on, re-tested away from this pose
+                        failed_at = base[0].clone()
                     switch.reset()
-                    failed_at, settling = base[0].clone(), -1
+                    settling = -1
                 else:
                     settling += 1
             step_base = base
@@ -403,11 +443,14 @@ class PlannerTrialRunner(OracleTrialRunner):
             env_steps += 8
         record.update(high_level_steps=steps_run, detected_steps=detected_steps, reacquisitions=self.reacquisitions,
                       final_distance_m=float((u.object_centre().cpu()[0].to(DT) - base[0, :3, 3]).norm()),
-                      plan_attempts=attempts)
+                      plan_attempts=attempts, grasps_executed=len(executed))
         if c.trace:
             record["trace"] = self._trace
         self.perception.config = self._detect_on
+        if executed and not (result or {}).get("executed"):  # a failed grasp, then none other in the steps left
+            result = executed[-1]
         if result is not None:  # the grasp ran (or the last plan failed) from a rest pose
+            result = dict(result, **_rules_over(executed))
             return dict(result, **{k: v for k, v in record.items() if k not in result or k == "reachability"})
         if lost >= c.lost_after_frames:
             return dict(record, outcome="lost_target", seconds=time.perf_counter() - t0)

@@ -118,6 +118,8 @@ class PickupEval:
     the moving body (``switch``, the rule before session 6)."""
     max_replans: int = 2
     """Planner runs: times the switch is released and re-tested when nothing is plannable from rest."""
+    max_regrasps: int = 2
+    """Planner runs: times a failed grasp (missed, slipped, collision) is followed by another in the episode."""
     switch_threshold: float = 0.65
     """Planner runs: RM reachability of the selected detected grasp at which the grasp phase starts."""
     hold_measured_posture: bool = True
@@ -141,6 +143,7 @@ def _pickup(cfg: PickupEval) -> None:
     run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
         seed=cfg.seed, workers=cfg.workers, backend=cfg.backend, checkpoints_dir=_checked_dir(cfg.checkpoints_dir),
         config=PickupPlannerConfig(grasp_start=cfg.grasp_start, max_replans=cfg.max_replans,
+                                   max_regrasps=cfg.max_regrasps,
                                    switch_threshold=cfg.switch_threshold,
                                    hold_measured_posture=cfg.hold_measured_posture, settle_object=cfg.settle_object))
 

@@ -180,6 +180,11 @@ class Perception:
         """A target is being tracked (``reset`` succeeded and the target was not lost since)."""
         return self._initialised
 
+    def lose_target(self) -> None:
+        """Forget the tracked target (e.g. a failed grasp moved it): :meth:`step` raises
+        :class:`NotInitialisedError` until :meth:`reset` or a re-acquisition starts tracking again."""
+        self._initialised = False
+
     def reset(self, frame: Frame, annotation: Annotation) -> tuple[np.ndarray, GraspGroup]:
         """Start on a new target from its first-frame annotation.
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from quadwbg_ms.eval.pickup_planner import REASONS, PickupPlannerConfig, run, top_down_target
-from quadwbg_ms.eval.pickup_planner_trial import _motion, _posture, mask_ray_point
+from quadwbg_ms.eval.pickup_planner_trial import PlannerTrialRunner, _motion, _posture, _rules_over, mask_ray_point
 from quadwbg_ms.reach.so3 import make_pose, rot_z
 
 
@@ -63,6 +63,42 @@ def test_short_episode_records_an_outcome_and_resumes(tmp_path):
     assert len((tmp_path / "pickup_trials.jsonl").read_text().splitlines()) == 1
 
 
+def test_failed_grasp_is_followed_by_another_within_the_episode(tmp_path, monkeypatch):
+    """A Ball trial whose executed grasps are replaced by ones that fail (slipped, then missed) after 40 env
+    steps: with ``max_regrasps=1`` the trial re-acquires the target where it stands and executes a second
+    grasp, in the steps the first one left, and ends with the second one's failure."""
+    calls = []
+
+    def failing_grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps=None, **kw):
+        calls.append(dict(max_steps=max_steps, tracking=self.perception.initialised))
+        for _ in range(40):
+            self._send(u, self.q_cmd[0], 0.0)  # fingers closed on nothing
+        label = "slipped" if len(calls) == 1 else "missed"
+        return dict(record, executed=True, outcome=label, outcome_grasped=label, outcome_tcp_distance=label,
+                    grasp_steps=40)
+
+    monkeypatch.setattr(PlannerTrialRunner, "_grasp", failing_grasp)
+    cfg = PickupPlannerConfig(high_level_steps=100, max_regrasps=1, video_trials=0)
+    run(tmp_path, 1, planners=("gorm",), categories=("Ball",), heights=(0.0,), config=cfg)
+    record = json.loads((tmp_path / "pickup_trials.jsonl").read_text())
+    assert len(calls) == 2 and record["grasps_executed"] == 2
+    assert record["outcome"] == "missed" and record["outcome_tcp_distance"] == "missed"
+    assert [a["outcome"] for a in record["plan_attempts"]] == ["slipped", "missed"]
+    assert calls[1]["tracking"]  # the target was found again before the second grasp was planned
+    assert record["reacquisitions"] >= 1
+    # the first grasp's 40 steps and the arm's way back came out of the second one's steps
+    assert calls[1]["max_steps"] <= calls[0]["max_steps"] - 40 - cfg.settle_steps
+    assert record["plan_attempts"][1]["step"] >= record["plan_attempts"][0]["step"] + 5
+
+
+def test_outcome_under_each_rule_over_the_executed_grasps():
+    first = dict(outcome="slipped", outcome_grasped="success", outcome_tcp_distance="slipped")
+    second = dict(outcome="missed", outcome_grasped="missed", outcome_tcp_distance="missed")
+    assert _rules_over([first, second]) == dict(outcome_grasped="success", outcome_tcp_distance="missed")
+    assert _rules_over([second]) == dict(outcome_grasped="missed", outcome_tcp_distance="missed")
+    assert _rules_over([]) == {}
+
+
 def test_posture_and_motion_of_body_poses():
     pitch = 0.3  # nose down: the body's x axis points below the horizon
     rot = torch.tensor([[math.cos(pitch), 0.0, math.sin(pitch)], [0.0, 1.0, 0.0],
@@ -86,6 +122,8 @@ def test_bad_input(tmp_path):
         run(tmp_path, 1, config=PickupPlannerConfig(grasp_start="nope"))
     with pytest.raises(ValueError, match="max_replans"):
         run(tmp_path, 1, config=PickupPlannerConfig(max_replans=-1))
+    with pytest.raises(ValueError, match="max_regrasps"):
+        run(tmp_path, 1, config=PickupPlannerConfig(max_regrasps=-1))
     with pytest.raises(ValueError, match="switch_threshold"):
         run(tmp_path, 1, config=PickupPlannerConfig(switch_threshold=1.5))
     assert not list(tmp_path.iterdir())  # nothing written before the checks
@@ -93,7 +131,6 @@ def test_bad_input(tmp_path):
 
 def test_switch_threshold_reaches_the_runners_switch():
     """The runner's phase switch latches on a grasp pose just above the configured threshold, not below."""
-    from quadwbg_ms.eval.pickup_planner_trial import PlannerTrialRunner
     from quadwbg_ms.paths import assets_dir
 
     runner = PlannerTrialRunner(PickupPlannerConfig(switch_threshold=0.8), "gorm", assets_dir() / "checkpoints")
