@@ -31,6 +31,7 @@ def test_help_lists_commands():
     (("eval", "pickup", "--planner", "gorm", "--grasp-start", "later"), "grasp_start must be"),
     (("eval", "pickup", "--planner", "vbc", "--switch-threshold", "1.5"), "switch_threshold must be"),
     (("eval", "pickup", "--planner", "gorm", "--max-replans", "-1"), "max_replans must be >= 0"),
+    (("eval", "pickup", "--planner", "gorm", "--max-regrasps", "-1"), "max_regrasps must be >= 0"),
     (("train", "loco", "--stage", "student"), "teacher"),
 ])
 def test_bad_input_is_one_line_exit_2(args, match):
