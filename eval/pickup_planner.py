@@ -1,4 +1,4 @@
-"""``quadwbg eval pickup --planner gorm|vbc``: the paper's mobile pick-up, perception in the loop.
+"""``quadwbg eval pickup --planner gorm|vbc|masked_depth``: the paper's mobile pick-up, perception in the loop.
 
 Per trial (``QuadWBG-PickUp-v1``, ``base_5d`` mode: the body follows the 5D command through the
 lag/noise fitted to the model-based legged controller, see ``quadwbg_ms.control.base5d_fitted``):
@@ -31,9 +31,14 @@ lag/noise fitted to the model-based legged controller, see ``quadwbg_ms.control.
    ``grasp_start="switch"`` plans at once from the moving body (the rule before);
 5. success = the task's success within 150 high-level steps (1,200 env steps) in all.
 
-Planners: ``gorm`` (GORM reward, the paper's method) and ``vbc`` (VBC's approach/assistant
-rewards: the paper's "w/o GORM" baseline), the shipped checkpoints
-``assets/checkpoints/planner_<name>``. VBC's end-to-end visuomotor baseline is not reproduced.
+Planners: ``gorm`` (GORM reward, the paper's method), ``vbc`` (VBC's approach/assistant
+rewards: the paper's "w/o GORM" baseline) and ``masked_depth`` (VBC's rewards, observing the masked
+wrist depth image instead of the detected grasp pose: the paper's reachability ablation, here the
+stand-in for its VBC row), the shipped checkpoints ``assets/checkpoints/planner_<name>``. The
+masked-depth planner sees the last frame's stereo depth under the tracked mask, min-pooled to its
+48 x 27 image, and the look-at arm's joints (as trained); the RM switch and the grasping phase are
+the same for all three (they read the detected grasps). VBC itself (its own end-to-end low-level
+grasping policy) is not reproduced.
 The trial itself is :class:`~quadwbg_ms.eval.pickup_planner_trial.PlannerTrialRunner`.
 Trials append to ``DIR/pickup_trials.jsonl`` (keyed by planner, category, height, trial); a
 rerun with the same ``DIR`` skips finished ones.
@@ -56,7 +61,7 @@ from quadwbg_ms.eval.shards import map_jobs
 
 logger = logging.getLogger(__name__)
 
-PLANNERS = ("gorm", "vbc")
+PLANNERS = ("gorm", "vbc", "masked_depth")
 REASONS = ("no_grasp", "unreachable", "ik_failure", "collision", "missed", "slipped", "fallen", "lost_target")
 
 
@@ -227,7 +232,7 @@ def run(out_dir, trials_per_object: int, planners=PLANNERS, categories=None, hei
         out_dir: output folder (``pickup.json``, ``pickup_trials.jsonl``).
         trials_per_object: trials per planner, category and height (instances cycle through the
             category; trial k uses seed ``seed + k``).
-        planners: shipped planners to compare ("gorm", "vbc").
+        planners: shipped planners to compare ("gorm", "vbc", "masked_depth").
         categories: categories (default: all 7).
         heights: support heights.
         seed: first seed.
@@ -324,6 +329,7 @@ def summarise(out: Path, cfg, done: dict, planners, categories, heights, trials:
                full_run_estimate_h_one_core=full / 3600,
                paper={"ours": "81.3-91.7 % per category, std 3.46", "vbc": "28.6-80 %, std 14.53"},
                notes="'vbc' = the planner trained with VBC's approach/assistant rewards (the paper's "
-                     "'w/o GORM'); VBC's end-to-end visuomotor baseline is not reproduced")
+                     "'w/o GORM'); 'masked_depth' = VBC's rewards on the masked wrist depth image (the paper's "
+                     "reachability ablation; stands in for its VBC row, whose end-to-end grasping is not reproduced)")
     (out / "pickup.json").write_text(json.dumps(doc, indent=2) + "\n")
     return doc

@@ -1,4 +1,4 @@
-"""One trial of the planner-driven pick-up (``quadwbg eval pickup --planner gorm|vbc``).
+"""One trial of the planner-driven pick-up (``quadwbg eval pickup --planner gorm|vbc|masked_depth``).
 
 See :mod:`quadwbg_ms.eval.pickup_planner` for the benchmark. The trial loop per high-level step:
 perception's latest grasps -> RM switch -> planner policy command (gated by the switch) -> 8 env
@@ -83,13 +83,13 @@ class PlannerTrialRunner(OracleTrialRunner):
     def __init__(self, cfg: PickupPlannerConfig, planner: str, checkpoints: Path):
         from dataclasses import replace
 
-        from quadwbg_ms.rl.train_planner import load_policy
+        from quadwbg_ms.rl.planner_policy import PlannerPolicy
 
         super().__init__(cfg)
         self.cfg: PickupPlannerConfig = cfg
         self.switch_config = replace(self.switch_config, reachability_threshold=cfg.switch_threshold)
         self.planner_name = planner
-        self.policy = load_policy(checkpoints / f"planner_{planner}")
+        self.policy = PlannerPolicy(checkpoints / f"planner_{planner}")
         self._detect_on = self.perception.config
         self._detect_off = replace(self.perception.config, detect_grasps=False)
         self._command = None
@@ -212,6 +212,19 @@ class PlannerTrialRunner(OracleTrialRunner):
                            float(self.perception.config.stereo.max_depth_m))
         world_from_cam = self._frame_base[0] @ torch.as_tensor(self._frame_T, dtype=DT)
         return world_from_cam[:3, :3] @ torch.as_tensor(p, dtype=DT) + world_from_cam[:3, 3]
+
+    def _masked_depth(self) -> torch.Tensor:
+        """The masked-depth planner's image: the last frame's stereo depth under the tracked mask, the nearest
+        depth per cell (:func:`~quadwbg_ms.rl.masked_depth.downsample_masked_depth`, the image size it was
+        trained on); zeros while the last frame gave no tracked mask with depth (as the twin's image of a
+        target out of view). Shape: (1, 1, H, W)."""
+        from quadwbg_ms.rl.masked_depth import MaskedDepthConfig, downsample_masked_depth
+
+        config = MaskedDepthConfig()
+        out = self.perception.last_output
+        if out is None or not self._fresh:
+            return torch.zeros(1, 1, config.height, config.width)
+        return downsample_masked_depth(np.nan_to_num(out.depth_m), out.mask.astype(bool), config)
 
     def _search_again(self) -> None:
         """After a failed grasp that may have moved the target: tracking stops and the target is
@@ -418,8 +431,13 @@ class PlannerTrialRunner(OracleTrialRunner):
                 self._command = switch.gate_command(NOMINAL_COMMAND[None])[0]
             else:
                 joints = u.agent.robot.get_qpos().cpu()[:, joint_idx].float()
-                joints[:, 12:] = ready_arm  # the shipped planners were trained with the arm at the ready pose
-                action = self.policy(planner_observation(base.float(), target[None].float(), joints, last_action))
+                depth = None
+                if self.policy.obs == "pose":  # the shipped pose planners were trained with the arm at the ready pose
+                    joints[:, 12:] = ready_arm
+                else:  # the masked-depth planner, with the look-at arm's joints (as on the twin)
+                    depth = self._masked_depth()
+                action = self.policy(planner_observation(base.float(), target[None].float(), joints, last_action),
+                                     depth)
                 action = action.detach().clamp(-1.0, 1.0)
                 posture = _posture(base) if c.hold_measured_posture else None
                 self._command = switch.gate_command(command_from_action(action), posture)[0]

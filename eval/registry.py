@@ -88,13 +88,14 @@ def _grasp_config():
 
 @dataclass
 class PickupEval:
-    """Whole-body pick-up with perception in the loop: a shipped planner (gorm, vbc) or an oracle base."""
+    """Whole-body pick-up with perception in the loop: a shipped planner (gorm, vbc, masked_depth) or an oracle base."""
 
     planner: str = "oracle"
-    """oracle (GORM nearest base, body standing, no planner), gorm (GORM-reward planner) or vbc
-    (VBC-reward planner, the paper's 'w/o GORM')."""
+    """oracle (GORM nearest base, body standing, no planner), gorm (GORM-reward planner), vbc
+    (VBC-reward planner, the paper's 'w/o GORM') or masked_depth (VBC reward, masked wrist depth in place
+    of the grasp pose)."""
     baselines: bool = True
-    """With --planner gorm: also run the vbc planner in the same run (same seeds)."""
+    """With --planner gorm: also run the vbc and masked_depth planners in the same run (same seeds)."""
     trials_per_object: int = 3
     """Trials per planner, category and height (instances cycle within a category)."""
     out: Path = Path("out/eval")
@@ -138,8 +139,8 @@ def _pickup(cfg: PickupEval) -> None:
     from quadwbg_ms.eval.pickup_planner import PLANNERS, PickupPlannerConfig, run
 
     if cfg.planner not in PLANNERS:
-        raise ValueError(f"unknown --planner {cfg.planner!r}; valid: 'oracle', 'gorm', 'vbc'")
-    planners = ("gorm", "vbc") if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
+        raise ValueError(f"unknown --planner {cfg.planner!r}; valid: 'oracle', {', '.join(map(repr, PLANNERS))}")
+    planners = PLANNERS if cfg.planner == "gorm" and cfg.baselines else (cfg.planner,)
     run(cfg.out, cfg.trials_per_object, planners=planners, categories=cfg.categories or None, heights=cfg.heights,
         seed=cfg.seed, workers=cfg.workers, backend=cfg.backend, checkpoints_dir=_checked_dir(cfg.checkpoints_dir),
         config=PickupPlannerConfig(grasp_start=cfg.grasp_start, max_replans=cfg.max_replans,

@@ -24,6 +24,15 @@ logger = logging.getLogger(__name__)
 PAPER_PICKUP = {"Ball": 91.66, "Long Box": 89.67, "Square Box": 90.67, "Bottle": 81.33, "Cup": 89.67,
                 "Bowl": 84.33, "Drill": 88.00}
 """The paper's simulated pick-up success per category (Table: Ours; std 3.46)."""
+PAPER_PICKUP_ROWS = {
+    "gorm": (PAPER_PICKUP, 3.46),
+    "vbc": ({"Ball": 57.09, "Long Box": 55.85, "Square Box": 56.47, "Bottle": 50.66, "Cup": 55.85, "Bowl": 52.52,
+             "Drill": 54.81}, 2.16),
+    "masked_depth": ({"Ball": 55.40, "Long Box": 28.57, "Square Box": 80.00, "Bottle": 56.57, "Cup": 68.01,
+                      "Bowl": 58.96, "Drill": 53.33}, 14.53),
+}
+"""The paper's row beside each planner: Ours, Ours w/o GORM, and VBC beside the masked-depth planner (the
+package's stand-in for it: VBC's rewards on the masked depth image); (per category, std)."""
 
 
 @dataclass
@@ -84,16 +93,17 @@ def _pickup_section(doc: dict) -> tuple[list[str], list[list]]:
 
 def _planner_pickup_section(doc: dict) -> tuple[list[str], list[list]]:
     rows = []
-    paper_mean = f"{sum(PAPER_PICKUP.values()) / len(PAPER_PICKUP):.1f} (3.46)"
     for planner, per_cat in doc.get("per_planner", {}).items():
+        paper, paper_std = PAPER_PICKUP_ROWS.get(planner, ({}, None))
         for cat, x in per_cat.items():
             fails = ", ".join(f"{k} {v}" for k, v in x.get("failures", {}).items() if v)
             rows.append([planner, cat, f"{100 * x['success_rate']:.1f} ({x['trials']})", fails or "–",
-                         PAPER_PICKUP.get(cat, "–") if planner == "gorm" else "–"])
+                         paper.get(cat, "–")])
         o = doc.get("overall", {}).get(planner, {})
         if o:
+            paper_mean = f"{sum(paper.values()) / len(paper):.1f} ({paper_std})" if paper else "–"
             rows.append([planner, "mean (std)", f"{100 * o['mean_success_rate']:.1f} "
-                         f"({100 * o['std_across_categories']:.1f})", "", paper_mean if planner == "gorm" else "–"])
+                         f"({100 * o['std_across_categories']:.1f})", "", paper_mean])
     rule = doc.get("settings", {}).get("success_rule", "tcp_distance")
     return ["planner", "category", f"success % ({rule}; trials)", "failures", "paper %"], rows
 
@@ -193,7 +203,8 @@ def build_report(cfg: ReportConfig) -> Path:
         videos = sorted((found["pickup.json"].parent / "videos").glob("*.mp4"))
         add("Mobile pick-up benchmark (planner, perception in the loop)",
             f"Per planner and category, {doc['trials']} trials per category and height, heights "
-            f"{doc['settings']['heights']}; 'vbc' = the VBC-reward planner (the paper's w/o GORM). "
+            f"{doc['settings']['heights']}; 'vbc' = the VBC-reward planner (the paper's w/o GORM), 'masked_depth' = "
+            f"VBC's rewards on the masked wrist depth (beside the paper's VBC row). "
             f"Videos: {', '.join(v.name for v in videos) or 'none'} (in {found['pickup.json'].parent / 'videos'}).",
             _planner_pickup_section(doc),
             command="quadwbg eval pickup --planner gorm --trials-per-object N --workers 2 --out DIR")

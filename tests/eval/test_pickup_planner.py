@@ -1,4 +1,4 @@
-"""``quadwbg eval pickup --planner gorm|vbc``: the planner-driven pick-up with perception in the loop."""
+"""``quadwbg eval pickup --planner gorm|vbc|masked_depth``: the planner-driven pick-up with perception in the loop."""
 
 from __future__ import annotations
 
@@ -61,6 +61,29 @@ def test_short_episode_records_an_outcome_and_resumes(tmp_path):
     assert json.loads((tmp_path / "pickup.json").read_text())["settings"]["planners"] == ["gorm"]
     run(tmp_path, 1, planners=("gorm",), categories=("Ball",), heights=(0.0,), config=cfg)
     assert len((tmp_path / "pickup_trials.jsonl").read_text().splitlines()) == 1
+
+
+def test_masked_depth_planner_sees_the_tracked_targets_stereo_depth(tmp_path, monkeypatch):
+    """The masked-depth baseline in the pick-up loop: its policy gets the 48 x 27 image of the last frame's
+    stereo depth under the tracked mask (the target ~1.5-3.5 m from the camera fills a few cells), and the
+    trial is recorded under its name."""
+    images = []
+    image = PlannerTrialRunner._masked_depth
+
+    def recorded(self):
+        images.append(image(self))
+        return images[-1]
+
+    monkeypatch.setattr(PlannerTrialRunner, "_masked_depth", recorded)
+    cfg = PickupPlannerConfig(high_level_steps=6, video_trials=0)
+    doc = run(tmp_path, 1, planners=("masked_depth",), categories=("Ball",), heights=(0.0,), config=cfg)
+    record = json.loads((tmp_path / "pickup_trials.jsonl").read_text())
+    assert record["planner"] == "masked_depth" and record["outcome"] in ("success",) + REASONS
+    assert doc["per_planner"]["masked_depth"]["Ball"]["trials"] == 1
+    assert len(images) >= 5 and all(im.shape == (1, 1, 27, 48) for im in images)
+    seen = [im[im > 0] for im in images]
+    assert all(len(d) > 0 for d in seen[1:])  # the target is tracked from the first frame on
+    assert all(float(d.min()) > 0.5 and float(d.max()) < 4.0 for d in seen if len(d))
 
 
 def test_failed_grasp_is_followed_by_another_within_the_episode(tmp_path, monkeypatch):
