@@ -177,3 +177,21 @@ def test_two_shards_on_a_local_ray_cluster(tmp_path):
               backend="ray")
     assert doc["per_planner"]["gorm"]["Ball"]["trials"] == 2
     assert len((tmp_path / "pickup_trials.jsonl").read_text().splitlines()) == 2
+
+
+def test_report_puts_the_papers_row_beside_each_planner():
+    """The report's pick-up table: GORM beside the paper's Ours, the VBC-reward planner beside w/o GORM, the
+    masked-depth planner beside VBC (per category and the mean with the paper's std); unknown planners get none."""
+    from quadwbg_ms.eval.report_html import _planner_pickup_section
+
+    cell = dict(trials=4, success_rate=0.75, failures={"missed": 1})
+    doc = dict(per_planner={p: {"Long Box": cell} for p in ("gorm", "vbc", "masked_depth", "mine")},
+               overall={p: dict(mean_success_rate=0.75, std_across_categories=0.0)
+                        for p in ("gorm", "vbc", "masked_depth", "mine")}, settings={"success_rule": "grasped"})
+    header, rows = _planner_pickup_section(doc)
+    assert header[-1] == "paper %"
+    paper = {(r[0], r[1]): r[-1] for r in rows}
+    assert paper[("gorm", "Long Box")] == 89.67 and paper[("vbc", "Long Box")] == 55.85
+    assert paper[("masked_depth", "Long Box")] == 28.57 and paper[("mine", "Long Box")] == "–"
+    assert paper[("masked_depth", "mean (std)")] == "57.3 (14.53)" and paper[("gorm", "mean (std)")] == "87.9 (3.46)"
+    assert [r[2] for r in rows if r[1] == "Long Box"] == ["75.0 (4)"] * 4
