@@ -396,10 +396,10 @@ class OracleTrialRunner(BasePlacement):
         pool = candidates if grasps_world is None else torch.cat([grasps_world, candidates])[: self.cfg.max_pool]
         return self._rank(pool, base, centre)[0], centre, shift
 
-    def _arm_back(self, u, q_from: torch.Tensor, ex_config) -> int:
+    def _arm_back(self, u, q_from: torch.Tensor, ex_config) -> None:
         """Fingers open, the arm from joint pose ``q_from`` back to the tracking pose (:attr:`q_cmd`) along the
         joint line, at the executor's joint speed (``ex_config``: its :class:`ExecutorConfig`), then
-        ``settle_steps`` there. Returns the env steps taken."""
+        ``settle_steps`` there (counted in :attr:`steps_sent`)."""
         from quadwbg_ms.robot import spec
 
         q_to = self.q_cmd[0]
@@ -408,7 +408,6 @@ class OracleTrialRunner(BasePlacement):
         n = max(1, math.ceil(float((q_to - q_from).abs().max()) / step_rad))
         for i in range(1, n + 1 + self.cfg.settle_steps):
             self._send(u, q_from + (q_to - q_from) * min(1.0, i / n), spec.GRIPPER.max_opening_m / 2)
-        return n + self.cfg.settle_steps
 
     def _grasp(self, u, record, candidates, base, supports, arm_idx, t0, max_steps: int | None = None,
                centre: torch.Tensor | None = None, fallback: torch.Tensor | None = None) -> dict:

@@ -215,12 +215,12 @@ class PlannerTrialRunner(OracleTrialRunner):
 
     def _masked_depth(self) -> torch.Tensor:
         """The masked-depth planner's image: the last frame's stereo depth under the tracked mask, the nearest
-        depth per cell (:func:`~quadwbg_ms.rl.masked_depth.downsample_masked_depth`, the image size it was
-        trained on); zeros while the last frame gave no tracked mask with depth (as the twin's image of a
-        target out of view). Shape: (1, 1, H, W)."""
-        from quadwbg_ms.rl.masked_depth import MaskedDepthConfig, downsample_masked_depth
+        depth per cell (:func:`~quadwbg_ms.rl.masked_depth.downsample_masked_depth`, at the image size of the
+        checkpoint's config); zeros while the last frame gave no tracked mask with depth (as the twin's image
+        of a target out of view). Shape: (1, 1, H, W)."""
+        from quadwbg_ms.rl.masked_depth import downsample_masked_depth
 
-        config = MaskedDepthConfig()
+        config = self.policy.masked_depth
         out = self.perception.last_output
         if out is None or not self._fresh:
             return torch.zeros(1, 1, config.height, config.width)

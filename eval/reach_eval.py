@@ -69,6 +69,12 @@ def _obs_kind(policy) -> str:
     return getattr(policy, "obs", "pose")
 
 
+def _image_config(policy) -> MaskedDepthConfig:
+    """The masked depth image a policy was trained on (:attr:`PlannerPolicy.masked_depth`; the defaults for
+    a pose policy or one without it)."""
+    return getattr(policy, "masked_depth", None) or MaskedDepthConfig()
+
+
 def twin_reachability(policy, height_m: float, trials: int, seed: int, rm,
                       ik_check: IKReachCheck | None = None) -> dict:
     """Final reachability of ``trials`` twin episodes at one support height (also read by the RM's
@@ -80,7 +86,7 @@ def twin_reachability(policy, height_m: float, trials: int, seed: int, rm,
     # the GORM candidates only give the share of targets with a feasible base pose here (random: cheaper)
     cfg = PlannerEnvConfig(num_envs=trials, pool_size=trials, heights_m=(height_m,), require_candidates=False,
                            sequential_pool=True, resample_heading=False, seed=seed, gorm_selection="random",
-                           obs=_obs_kind(policy))
+                           obs=_obs_kind(policy), masked_depth=_image_config(policy))
     env = PlannerTwinEnv(cfg, rm)
     feasible = float((env.gorm.num_valid > 0).float().mean())
     obs = env.observation()
@@ -161,7 +167,7 @@ def maniskill_reachability(policy, height_m: float, trials: int, seed: int, rm) 
     from quadwbg_ms.rl.maniskill_planner import ManiSkillPlannerEnv, reachability_now
 
     masked = _obs_kind(policy) == "masked_depth"
-    env = ManiSkillPlannerEnv(support_height=height_m, masked_depth=MaskedDepthConfig() if masked else None)
+    env = ManiSkillPlannerEnv(support_height=height_m, masked_depth=_image_config(policy) if masked else None)
     act = (lambda o: policy(o, env.masked_depth())) if masked else policy
     values, finals, t0 = [], [], time.perf_counter()
     try:

@@ -173,6 +173,8 @@ def test_shipped_planners_act_deterministically(name):
     if not folder.is_dir():
         pytest.skip(f"{folder} is not shipped")
     policy = PlannerPolicy(folder)
+    # the image it was trained on, from its config (None for a pose planner)
+    assert policy.masked_depth == (CFG if policy.obs == "masked_depth" else None)
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(6, 38, generator=gen)
     depth = torch.rand(6, 1, CFG.height, CFG.width, generator=gen) * 2 if policy.obs == "masked_depth" else None
