@@ -199,8 +199,9 @@ class BodyCollisionModel:
             out.append((pose[:, :3, :3] @ local + pose[:, :3, 3:]).transpose(1, 2))
         return torch.cat(out, dim=1)
 
-    def in_collision(self, joint_poses: torch.Tensor) -> torch.Tensor:
-        """True where the arm hits the body or the gripper hits the upper arm / arm base.
+    def in_collision(self, joint_poses: torch.Tensor, self_collision: bool = True) -> torch.Tensor:
+        """True where the arm hits the body or the gripper hits the upper arm / arm base
+        (``self_collision=False``: the body only, not the gripper against the upper arm).
 
         Shape: (N, J, 4, 4) -> (N,) bool.
         """
@@ -220,7 +221,17 @@ class BodyCollisionModel:
             if self._link00:
                 touch[:, self._link00] &= self.gripper_mask[cols, None]
             hit[rows[touch.any(-1)]] = True
-        # gripper vs upper arm spheres
+        return (hit | self._gripper_hits_upper_arm(centres)) if self_collision else hit
+
+    def gripper_hits_upper_arm(self, joint_poses: torch.Tensor) -> torch.Tensor:
+        """True where the gripper's spheres touch the upper arm's (the self-collision part of :meth:`in_collision`).
+
+        Shape: (N, J, 4, 4) -> (N,) bool.
+        """
+        return self._gripper_hits_upper_arm(self.sphere_centres_body(joint_poses))
+
+    def _gripper_hits_upper_arm(self, centres: torch.Tensor) -> torch.Tensor:
+        """Gripper spheres against upper-arm spheres. Shape: (N, S, 3) -> (N,) bool."""
         grip = centres[:, self.gripper_mask]  # (N, G, 3)
         upper = centres[:, self.upper_idx]  # (N, U, 3)
         # |g - u|^2 = |g|^2 + |u|^2 - 2 g.u, as one batched product
@@ -228,7 +239,7 @@ class BodyCollisionModel:
                    - 2.0 * grip @ upper.transpose(1, 2))
         limit = (self.sphere_radii[self.gripper_mask][:, None] + self.sphere_radii[self.upper_idx][None]
                  + self.config.margin_m)
-        return hit | (dist_sq < limit.square()).flatten(1).any(-1)
+        return (dist_sq < limit.square()).flatten(1).any(-1)
 
 
 def _box_owner(links, shapes) -> list[str]:

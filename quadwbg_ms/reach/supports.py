@@ -40,6 +40,10 @@ class SupportBoxes:
     half_extents_m: torch.Tensor
     valid: torch.Tensor
 
+    def rows(self, index: torch.Tensor) -> SupportBoxes:
+        """The boxes of some envs: ``index`` a bool mask or indices (which may repeat). Shape: (E,) -> (M,) envs."""
+        return SupportBoxes(self.pose[index], self.half_extents_m[index], self.valid[index])
+
     @classmethod
     def from_aabb(cls, lower_m: torch.Tensor, upper_m: torch.Tensor, valid: torch.Tensor | None = None
                   ) -> SupportBoxes:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -408,8 +410,9 @@ def test_a_lift_hit_above_the_required_height_ends_the_lift_there(planner):
             super().__init__(planner.chain, planner.collision, cfg)
             self.q_hit = q_hit
 
-        def in_collision(self, q, base_world, supports):
-            return super().in_collision(q, base_world, supports) | ((q - self.q_hit).abs().amax(-1) < 1e-9)
+        def in_collision(self, q, base_world, supports, self_collision=True):
+            return super().in_collision(q, base_world, supports, self_collision) | (
+                (q - self.q_hit).abs().amax(-1) < 1e-9)
 
     top = HitAt(free.q_lift[0, -1]).plan(_ready(), g, _base(), with_floor(None, 1))
     assert top.index.tolist() == [0] and float(top.lift_ok_m[0]) == pytest.approx(0.42)
@@ -417,3 +420,85 @@ def test_a_lift_hit_above_the_required_height_ends_the_lift_there(planner):
     need = int(torch.searchsorted(free.lift_heights_m, torch.tensor(cfg.min_lift_m, dtype=DT)))
     low = HitAt(free.q_lift[0, need]).plan(_ready(), g, _base(), with_floor(None, 1))
     assert low.failure.tolist() == [GraspFailure.COLLISION]
+
+
+LOOK_AT_FOLDED = (-2.31, 1.90, -0.32, 1.50, 0.17, -2.77)
+"""A look-at tracking pose of the pick-up (session 21, seed 112 on the table): the arm turned round and folded,
+the gripper's spheres on the upper arm's in the sphere model (not on the body)."""
+
+
+def _reaching_grasp(base):
+    """A tilted grasp 0.87 m ahead of and 0.2 m above the trunk (the detector's, in that pick-up), world frame."""
+    x = torch.tensor([0.512, 0.405, -0.758], dtype=DT)
+    x = x / x.norm()
+    y = torch.tensor([0.640, 0.409, 0.651], dtype=DT)
+    y = y - (y @ x) * x
+    y = y / y.norm()
+    return base @ make_pose(torch.stack([x, y, torch.linalg.cross(x, y)], 1), torch.tensor([0.866, 0.051, 0.198],
+                                                                                         dtype=DT))
+
+
+def _execute(planner, plan, grasp_world, q0, base, steps=900):
+    """Kinematic loop of the executor from ``q0`` on ``plan``; returns it and the commanded joints per step."""
+    ex = GraspExecutor(planner, 1)
+    ex.start(torch.ones(1, dtype=torch.bool), grasp_world, q0, plan.q_pre, with_floor(None, 1), plan)
+    q, sent = q0, []
+    for _ in range(steps):
+        q, _ = ex.step(q, base, torch.tensor([True]))
+        sent.append(q[0].clone())
+        if int(ex.stage[0]) in (Stage.DONE, Stage.FAILED):
+            break
+    return ex, torch.stack(sent)
+
+
+def test_a_start_with_the_gripper_on_the_upper_arm_may_leave_it(planner):
+    q0 = torch.tensor([LOOK_AT_FOLDED], dtype=DT)
+    jp = planner.chain.joint_poses(q0)
+    assert bool(planner.collision.in_collision(jp)[0]) and bool(planner.collision.gripper_hits_upper_arm(jp)[0])
+    assert not bool(planner.collision.in_collision(jp, self_collision=False)[0])
+    base = _base(height=0.615)
+    g = _reaching_grasp(base[0])[None]
+    plan = planner.plan(q0, g[:, None], base, with_floor(None, 1))
+    assert plan.failure.tolist() == [GraspFailure.NONE] and plan.via.tolist() == [False]
+    assert 0.0 < float(plan.self_free_from[0]) < 1.0
+    ex, sent = _execute(planner, plan, g, q0, base)
+    assert int(ex.stage[0]) == Stage.DONE, GraspFailure(int(ex.failure[0]))
+    off = ~planner.collision.gripper_hits_upper_arm(planner.chain.joint_poses(sent))
+    first_off = int(off.float().argmax())
+    assert first_off > 0 and bool(off[first_off:].all())  # taken off the upper arm, and kept off
+
+
+def test_a_line_that_runs_onto_the_upper_arm_is_not_allowed(planner):
+    q_free = torch.tensor([[-2.31, 1.90, -1.6, 1.50, 0.17, -2.77]], dtype=DT)
+    q_on = torch.tensor([LOOK_AT_FOLDED], dtype=DT)
+    assert not bool(planner.collision.in_collision(planner.chain.joint_poses(q_free))[0])
+    ok, free_from = planner.line_clear(q_free, q_on, _base(), with_floor(None, 1))
+    assert not bool(ok[0])
+    ok, free_from = planner.line_clear(q_on, q_free, _base(), with_floor(None, 1))
+    assert bool(ok[0]) and 0.0 < float(free_from[0]) < 1.0
+
+
+def test_the_move_goes_through_the_via_pose_where_the_direct_line_is_blocked(planner):
+    g = _grasp([0.6, 0.0, 0.30])[None]
+    free = planner.plan(_ready(), g[:, None], _base(), with_floor(None, 1))
+    q_pre = free.q_pre[0]
+    q0 = q_pre.clone()[None]
+    q0[0, 0] += 0.8  # the same arm shape turned 0.8 rad
+
+    class Blocked(GraspPlanner):
+        """Reports a hit where the arm has the pre-grasp's shape turned 0.3-0.6 rad: on the direct line only."""
+
+        def in_collision(self, q, base_world, supports, self_collision=True):
+            band = (q[..., 0] - q_pre[0] > 0.3) & (q[..., 0] - q_pre[0] < 0.6) & (
+                (q[..., 1:] - q_pre[1:]).abs().amax(-1) < 0.02)
+            return super().in_collision(q, base_world, supports, self_collision) | band
+
+    direct_only = Blocked(planner.chain, planner.collision, replace(planner.config, via_qpos=()))
+    assert direct_only.plan(q0, g[:, None], _base(), with_floor(None, 1)).failure.tolist() == [GraspFailure.COLLISION]
+    blocked = Blocked(planner.chain, planner.collision, planner.config)
+    plan = blocked.plan(q0, g[:, None], _base(), with_floor(None, 1))
+    assert plan.failure.tolist() == [GraspFailure.NONE] and plan.via.tolist() == [True]
+    assert torch.allclose(plan.q_via[0], torch.as_tensor(spec.ARM_READY_QPOS, dtype=DT))
+    ex, sent = _execute(blocked, plan, g, q0, _base())
+    assert int(ex.stage[0]) == Stage.DONE, GraspFailure(int(ex.failure[0]))
+    assert float((sent - plan.q_via).abs().amax(-1).min()) < 1e-6  # the arm passed through the via pose

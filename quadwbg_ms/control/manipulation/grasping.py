@@ -6,6 +6,8 @@ to the body's small motions while it stands. Stages per env:
 
 ``APPROACH``  straight joint-space line towards the pre-grasp IK solution (re-solved each step,
               warm-started; the line the planner checked), fastest joint at ``max_joint_speed_rad_s``;
+              where the plan goes through a via pose (:attr:`GraspPlan.via`), first the line to it, then
+              the line from it to the pre-grasp;
 ``DESCEND``   the TCP target slides along the approach axis (straight down where the plan chose the
               vertical descent, :attr:`GraspPlan.descend_vertically`) from the pre-grasp to the grasp at
               ``descend_speed_m_s`` (IK each step);
@@ -25,7 +27,8 @@ to the body's small motions while it stands. Stages per env:
               so that the caller may start another grasp from there.
 
 Every commanded configuration is checked against the body and the supports; a hit stops the
-env with :attr:`GraspFailure.COLLISION`. Batched over envs in torch.
+env with :attr:`GraspFailure.COLLISION` (the gripper against the upper arm is not checked on the first
+line's stretch the planner found it leaving, :attr:`GraspPlan.self_free_from`). Batched over envs in torch.
 """
 
 from __future__ import annotations
@@ -156,6 +159,15 @@ class GraspExecutor:
         """Height the lift goes to per env (m)."""
         self.vertical = torch.zeros(n, dtype=torch.bool)
         """Per env: the approach and descent run straight down from above the grasp (else along its approach)."""
+        self.via_pending = torch.zeros(n, dtype=torch.bool)
+        """Per env: the approach is still on its line to the via pose (:attr:`GraspPlan.via`)."""
+        self.q_via = torch.zeros(n, 6, dtype=dt)
+        self.q_pre = torch.zeros(n, 6, dtype=dt)
+        """Planned pre-grasp joints (the IK warm start once the via pose is reached)."""
+        self.q_start = torch.zeros(n, 6, dtype=dt)
+        """Start of the approach's first line (the arm at :meth:`start`)."""
+        self.self_free_from = torch.zeros(n, dtype=dt)
+        """Fraction of the first line from which the gripper is checked against the upper arm again."""
 
     @property
     def active(self) -> torch.Tensor:
@@ -183,6 +195,15 @@ class GraspExecutor:
         self.grasp_world[mask] = grasp_world[mask].to(dt)
         self.q_cmd[mask] = q_now[mask].to(dt)
         self.q_goal[mask] = q_pre[mask].to(dt)
+        self.q_pre[mask] = q_pre[mask].to(dt)
+        self.q_start[mask] = q_now[mask].to(dt)
+        via = plan.via if plan is not None and plan.via is not None else torch.zeros_like(mask)
+        self.via_pending[mask] = via[mask]
+        if bool((mask & via).any()):
+            self.q_via[mask & via] = plan.q_via[mask & via].to(dt)
+            self.q_goal[mask & via] = self.q_via[mask & via]
+        self.self_free_from[mask] = 0.0 if plan is None or plan.self_free_from is None else \
+            plan.self_free_from[mask].to(dt)
         self.bias[mask] = 0.0
         self._enter(mask, Stage.APPROACH)
         self.failure[mask] = int(GraspFailure.NONE)
@@ -271,7 +292,8 @@ class GraspExecutor:
             if bool(on_path.any()):
                 goal[on_path] = self._on_lift_path(on_path)
                 solved[on_path] = True
-            for mask, fallback in ((act & ~lifting, None), (act & lifting & ~on_path, self.planner.config.lift_ik)):
+            for mask, fallback in ((act & ~lifting & ~self.via_pending, None),
+                                   (act & lifting & ~on_path, self.planner.config.lift_ik)):
                 if bool(mask.any()):
                     res = solve_with_fallback(self.planner.chain, target[mask], self.q_goal[mask], c.ik, fallback)
                     solved[mask] = res.success
@@ -288,9 +310,23 @@ class GraspExecutor:
             self.q_cmd[approach] = self.q_cmd[approach] + step[approach]
             direct = act & (st != int(Stage.APPROACH))
             self.q_cmd[direct] = self.q_goal[direct]
+            # where the first line starts with the gripper on the upper arm, that check waits until the line
+            # has taken it off (the planner's self_free_from); then the via pose's line gives way to the pre-grasp's
+            first_end = torch.where(self.via_pending[:, None], self.q_via, self.q_pre)
+            span = (first_end - self.q_start).abs().amax(-1)
+            along = 1.0 - (first_end - self.q_cmd).abs().amax(-1) / span.clamp_min(1e-12)
+            leaving = approach & (span > 1e-12) & (along < self.self_free_from - 1e-9)
+            reached = self.via_pending & approach & ((self.q_via - self.q_cmd).abs().amax(-1) < 1e-6)
+            self.via_pending &= ~reached
+            self.q_goal[reached] = self.q_pre[reached]
+            self.q_start[reached] = self.q_cmd[reached]
+            self.self_free_from[reached] = 0.0
             self._advance(q_measured, grasping, solved, opening_m)
-            hit = act & self.planner.in_collision(self.q_cmd[:, None], base_world, self.supports)[:, 0]
-            self.fail(hit, GraspFailure.COLLISION)
+            hit = self.planner.in_collision(self.q_cmd[:, None], base_world, self.supports)[:, 0]
+            if bool(leaving.any()):
+                hit[leaving] = self.planner.in_collision(self.q_cmd[leaving][:, None], base_world[leaving],
+                                                         self.supports.rows(leaving), self_collision=False)[:, 0]
+            self.fail(act & hit, GraspFailure.COLLISION)
         fingers = torch.where(self.stage >= int(Stage.CLOSE), 0.0, c.open_m).to(torch.float32)
         fingers[(self.stage == int(Stage.IDLE)) | (self.stage == int(Stage.RETREAT)) | self.retreated] = c.open_m
         out = self.q_cmd.clone()

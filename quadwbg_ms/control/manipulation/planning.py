@@ -104,6 +104,12 @@ class PlannerConfig:
     grasp (``pre_grasp_m`` world up, same hand orientation) and descend vertically instead of along their
     tilted approach: descending along a tilted approach, the inner finger of a cup-rim grasp swept over the
     far rim and knocked the cup over. 0 = always along the approach."""
+    via_qpos: tuple[tuple[float, ...], ...] = (tuple(spec.ARM_READY_QPOS),)
+    """Arm poses the move to the pre-grasp may pass through, tried in order for an env where no candidate is
+    feasible along the straight joint line from the current arm: the line to the via pose, then the line from
+    it to the pre-grasp, both checked like the direct one. The look-at tracking pose can be far from any
+    pre-grasp in joint space (turned 2-3 rad in the first joint, the wrist folded onto the upper arm), and
+    every straight line from it then crossed the body or the table. Empty: the direct line only."""
     check_lift: bool = True
     """Also collision-check the solved waypoints of the lift line (the executor checks every command it
     sends and stops on a hit: a lift through the body model had stopped held bowls): a hit up to
@@ -134,6 +140,16 @@ class GraspPlan:
     descend_vertically: torch.Tensor | None = None
     """Per env: the chosen candidate's pre-grasp is straight above it (True) or back along its approach
     (False; see :attr:`PlannerConfig.vertical_descent_rad`). Shape: (N,) bool."""
+    q_via: torch.Tensor | None = None
+    """Arm pose the move to the pre-grasp passes through (:attr:`PlannerConfig.via_qpos`), where ``via``.
+    Shape: (N, 6)."""
+    via: torch.Tensor | None = None
+    """Per env: the move goes through ``q_via`` (False: the straight line to the pre-grasp). Shape: (N,) bool."""
+    self_free_from: torch.Tensor | None = None
+    """Per env: fraction of the move's first line (to ``q_via``, else to the pre-grasp) from which on the gripper
+    must be clear of the upper arm; before it, an arm that starts with the gripper on the upper arm (in the
+    sphere model) is only checked against the body and the supports while the line takes it off (0: checked
+    from the start). Shape: (N,)."""
 
 
 def solve_with_fallback(chain: ArmChain, target: torch.Tensor, q_init: torch.Tensor, ik: IKConfig,
@@ -209,20 +225,22 @@ class GraspPlanner:
         self.config = config
 
     # ------------------------------------------------------------------ checks
-    def in_collision(self, q: torch.Tensor, base_world: torch.Tensor, supports: SupportBoxes) -> torch.Tensor:
+    def in_collision(self, q: torch.Tensor, base_world: torch.Tensor, supports: SupportBoxes,
+                     self_collision: bool = True) -> torch.Tensor:
         """Arm vs body / self, and arm vs supports (incl. floor) in the world.
 
         Args:
             q: arm joints. Shape: (E, P, 6).
             base_world: body poses. Shape: (E, 4, 4).
             supports: boxes per env (E, B), e.g. from :func:`with_floor`.
+            self_collision: also the gripper against the upper arm (False: body and supports only).
 
         Returns:
             Shape: (E, P) bool.
         """
         e, p = q.shape[:2]
         jp = self.chain.joint_poses(q.reshape(-1, 6).to(self.chain.placements.dtype))
-        body_hit = self.collision.in_collision(jp).view(e, p)
+        body_hit = self.collision.in_collision(jp, self_collision).view(e, p)
         centres = self.collision.sphere_centres_body(jp).view(e, p, -1, 3)
         rot, pos = base_world[:, None, None, :3, :3], base_world[:, None, None, :3, 3]
         world = (rot @ centres[..., None]).squeeze(-1) + pos
@@ -243,6 +261,28 @@ class GraspPlanner:
             qs.append(q)
             oks.append(ok.clone())
         return torch.stack(qs, 1), torch.stack(oks, 1)
+
+    def line_clear(self, q_from: torch.Tensor, q_to: torch.Tensor, base_world: torch.Tensor, supports: SupportBoxes
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Whether the straight joint line from ``q_from`` to ``q_to`` (``path_samples`` samples) is clear, allowing
+        a start with the gripper on the upper arm as long as the line takes it off and keeps it off, and keeps
+        clear of the body and the supports all along.
+
+        Shape: (M, 6), (M, 6), (M, 4, 4), boxes (M rows) -> (M,) bool, (M,) fraction of the line from which
+        on the self-collision check applies (0 where the start is clear).
+        """
+        dt = self.chain.placements.dtype
+        n = self.config.path_samples
+        path = q_from[:, None] + (q_to - q_from)[:, None] * torch.linspace(0, 1, n, dtype=dt)[:, None]  # (M, P, 6)
+        hit_env = self.in_collision(path, base_world, supports, self_collision=False)
+        hit_self = self.collision.gripper_hits_upper_arm(self.chain.joint_poses(path.reshape(-1, 6))).view(
+            hit_env.shape)
+        hit = hit_env | hit_self
+        free = ~hit
+        first_free = torch.where(free.any(-1), free.float().argmax(-1), torch.full_like(hit[:, 0], n, dtype=torch.long))
+        after = torch.arange(n)[None] >= first_free[:, None]
+        ok = ~hit_env.any(-1) & ~(hit & after).any(-1) & (first_free < n)
+        return ok, first_free.to(dt) / max(n - 1, 1)
 
     # ------------------------------------------------------------------ plan
     def plan(self, q_now: torch.Tensor, grasps_world: torch.Tensor, base_world: torch.Tensor,
@@ -277,7 +317,7 @@ class GraspPlanner:
         for code in (GraspFailure.IK_FAILURE, GraspFailure.COLLISION, GraspFailure.NONE):  # the further copy
             reason[(pair == int(code)).any(-1)] = int(code)
         return GraspPlan(index, p.failure, p.q_pre, p.q_grasp, reason, p.q_lift, p.lift_ok_m, p.lift_heights_m,
-                         both[rows, p.index.clamp_min(0)] & chosen)
+                         both[rows, p.index.clamp_min(0)] & chosen, p.q_via, p.via, p.self_free_from)
 
     def _plan(self, q_now: torch.Tensor, grasps_world: torch.Tensor, base_world: torch.Tensor,
               supports: SupportBoxes, valid: torch.Tensor, vertical: torch.Tensor) -> GraspPlan:
@@ -303,6 +343,8 @@ class GraspPlanner:
         lift_body = invert_pose(base_world)[:, None, None] @ lifted(grasps_world[:, :, None], lift_h)
         line_ok = torch.zeros(e, k, s, dtype=torch.bool)
         line_free = torch.zeros(e, k, s, dtype=torch.bool)
+        self_from_all = torch.zeros(e, k, s, dtype=dt)  # where the self-collision check starts on the first line
+        line_free_lines = torch.zeros(0, dtype=torch.bool)  # per solved row: approach and lift lines clear
         q_grasp_all = q_pre.clone()
         w_l = c.lift_waypoints
         q_lift_all = q_pre[:, :, :, None].expand(e, k, s, w_l, 6).clone()
@@ -313,22 +355,43 @@ class GraspPlanner:
             q_l, ok_l = self._follow_line(lift_body[ei, ki], q_line[:, -1], c.lift_ik)  # upright, else tilted
             need = int(torch.searchsorted(lift_h, torch.tensor(c.min_lift_m, dtype=dt)).clamp(max=len(lift_h) - 1))
             solved_to_need = ok_l[:, need]
-            hit = self.in_collision(q_line, base_world[ei], _rows(supports, ei)).any(-1)
+            sup_rows = supports.rows(ei)
+            hit = self.in_collision(q_line, base_world[ei], sup_rows).any(-1)
             # the lift the executor will follow (every solved waypoint; its commands are checked too): a hit up to
             # the required height rules the candidate out; above it the lift ends below the first hit
             if c.check_lift:
-                lift_hit = self.in_collision(q_l, base_world[ei], _rows(supports, ei)) & ok_l
+                lift_hit = self.in_collision(q_l, base_world[ei], sup_rows) & ok_l
                 hit |= lift_hit[:, :need + 1].any(-1)
                 ok_l = ok_l & (lift_hit.cumsum(-1) == 0)
             q_lift_all[ei, ki, si], lift_ok_all[ei, ki, si] = q_l, ok_l
             ok_a, ok_l = ok_a[:, -1], solved_to_need
-            path = q_now[ei, None] + (q_pre[ei, ki, si] - q_now[ei])[:, None] * torch.linspace(
-                0, 1, c.path_samples, dtype=dt)[:, None]  # (M, P, 6)
-            hit |= self.in_collision(path, base_world[ei], _rows(supports, ei)).any(-1)
+            line_free_lines = ~hit
+            path_ok, path_from = self.line_clear(q_now[ei], q_pre[ei, ki, si], base_world[ei], sup_rows)
             line_ok[ei, ki, si] = ok_a & ok_l
-            line_free[ei, ki, si] = ~hit
+            line_free[ei, ki, si] = ~hit & path_ok
+            self_from_all[ei, ki, si] = path_from
             q_grasp_all[ei, ki, si] = q_line[:, -1]
         feasible = ik_ok & ~collide & line_ok & line_free & valid[:, :, None]
+        # no direct line anywhere: through a via pose (its first line per env, then a line to each pre-grasp)
+        via_index = torch.full((e,), -1, dtype=torch.long)
+        for vi, v in enumerate(c.via_qpos if ei.numel() else ()):
+            todo = ~feasible.flatten(1).any(-1) & (via_index < 0)
+            if not bool(todo.any()):
+                break
+            q_v = torch.tensor(v, dtype=dt).expand(e, 6)
+            first_ok, first_from = self.line_clear(q_now, q_v, base_world, supports)
+            rows_m = (todo & first_ok)[ei]
+            if not bool(rows_m.any()):
+                continue
+            e2, k2, s2 = ei[rows_m], ki[rows_m], si[rows_m]
+            second_ok, second_from = self.line_clear(q_v[e2], q_pre[e2, k2, s2], base_world[e2], supports.rows(e2))
+            lines_clear = torch.zeros(e, k, s, dtype=torch.bool)
+            lines_clear[e2, k2, s2] = line_free_lines[rows_m] & second_ok & (second_from == 0)
+            via_feasible = ik_ok & ~collide & line_ok & lines_clear & valid[:, :, None]
+            got = todo & via_feasible.flatten(1).any(-1)
+            feasible[got] = via_feasible[got]
+            via_index[got] = vi
+            self_from_all[got] = first_from[got][:, None, None]
         # solved but blocked: the pre-grasp collides, or the lines are solved and their path collides
         blocked = ik_ok & (collide | (line_ok & ~line_free))
         # best seed per candidate: feasible, then the one closest to the current arm
@@ -353,8 +416,12 @@ class GraspPlanner:
         ok_chosen = lift_ok_all[rows, pick, seed[rows, pick]]  # (E, W), prefix-closed
         n_ok = ok_chosen.sum(-1)
         lift_ok_m = torch.where(n_ok > 0, lift_h[(n_ok - 1).clamp_min(0)], torch.zeros((), dtype=dt))
+        via = (via_index >= 0) & has
+        q_via = torch.tensor(c.via_qpos, dtype=dt)[via_index.clamp_min(0)] if c.via_qpos else q_now.clone()
+        self_free_from = torch.where(has, self_from_all[rows, pick, seed[rows, pick]], torch.zeros((), dtype=dt))
         return GraspPlan(index, failure, q_pre[rows, pick, seed[rows, pick]], q_grasp, reason,
-                         q_lift_all[rows, pick, seed[rows, pick]], lift_ok_m, lift_h, vertical[rows, pick] & has)
+                         q_lift_all[rows, pick, seed[rows, pick]], lift_ok_m, lift_h, vertical[rows, pick] & has,
+                         q_via, via, self_free_from)
 
     def body_frame_waypoints(self, grasp_world: torch.Tensor, base_world: torch.Tensor) -> dict[str, torch.Tensor]:
         """Pre-grasp, grasp and lifted poses of grasps in the body frame. Shape: (E, 4, 4) each."""
@@ -363,11 +430,6 @@ class GraspPlanner:
         vertical = descends_vertically(grasp_world, self.config.vertical_descent_rad)
         return dict(pre=inv @ backed_off(grasp_world, self.config.pre_grasp_m, vertical), grasp=g,
                     lift=inv @ lifted(grasp_world, self.config.lift_m))
-
-
-def _rows(boxes: SupportBoxes, idx: torch.Tensor) -> SupportBoxes:
-    """The boxes of the envs ``idx`` (rows may repeat)."""
-    return SupportBoxes(boxes.pose[idx], boxes.half_extents_m[idx], boxes.valid[idx])
 
 
 def arm_ready_qpos(num_envs: int, dtype: torch.dtype = torch.float64) -> torch.Tensor:
