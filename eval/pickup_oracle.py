@@ -450,8 +450,9 @@ class OracleTrialRunner(BasePlacement):
                 return dict(record, outcome=label, seconds=time.perf_counter() - t0)
             k = int(plan.index[0])
             record.setdefault("chosen_candidate", k)
-            record.setdefault("approach_via", bool(plan.via[0]))  # through the planner's via pose
-            record.setdefault("approach_self_free_from", round(float(plan.self_free_from[0]), 3))
+            if plan.via is not None:  # through the planner's via pose; where the self-collision check starts
+                record.setdefault("approach_via", bool(plan.via[0]))
+                record.setdefault("approach_self_free_from", round(float(plan.self_free_from[0]), 3))
             ex = self._executor_cls(self.planner, 1, ExecutorConfig(empty_close_max_m=self.cfg.empty_close_max_m))
             ex.start(torch.ones(1, dtype=torch.bool), expanded[k:k + 1], self.q_cmd, plan.q_pre, supports, plan,
                      expected_width_m=widths[k:k + 1])

@@ -87,7 +87,7 @@ def _all_feasible_planner(planned: list, index: int):
         planned.append(cands[0].clone())
         return SimpleNamespace(failure=torch.tensor([int(GraspFailure.NONE)]), index=torch.tensor([index]),
                                candidate_failure=torch.zeros(1, len(cands[0]), dtype=torch.long),
-                               q_pre=torch.zeros(1, 6, dtype=DT))
+                               q_pre=torch.zeros(1, 6, dtype=DT), via=None, self_free_from=None)
 
     return plan
 
