@@ -100,7 +100,20 @@ class PickupPlannerConfig(PickupOracleConfig):
     :class:`~quadwbg_ms.eval.pickup_reacquire.TargetAnchor`) or ``hull`` (the last tracked cloud's projected hull, every
     attempt counted: the rule before, kept as an ablation)."""
     reacquire_margin_m: float = 0.03
-    """Margin of the cylinder around the first frame's target cloud in which a lost target is searched (m)."""
+    """Margin of the prism around the tracked target cloud in which a lost target is searched (m)."""
+    reacquire_disparity_px: float = 0.25
+    """Disparity error (px) that stretches that prism along the line of sight, by
+    ``disparity · range² / (focal length · baseline)``: 3 cm at 1.5 m, 8.5 cm at 2.5 m (D415 IR at 424 px).
+    At 0.5 px the stretch reached the stereo artefacts at a table's far edge behind a small cup.
+    0: a cylinder around the cloud (the rule before session 22)."""
+    reacquire_without_cloud: bool = True
+    """A target first tracked without depth on its mask (far, small) gets a prism around its mask's ray
+    (:meth:`~quadwbg_ms.eval.pickup_reacquire.TargetAnchor.around_point`), so that a loss before its first
+    cloud can be re-acquired (before session 22: never)."""
+    reacquire_refresh_ratio: float = 0.8
+    """The prism is rebuilt from a tracked frame whose cloud is nearer than this share of the range it was
+    built from (nearer: less depth error); 0: only from the first frame with a cloud. Before session 22,
+    only from the first frame, and none when that frame had no cloud."""
     reacquire_above_support_m: float = 0.015
     """Re-acquired pixels lie this far above the lowest point of that cloud (drops the support) (m)."""
     reacquire_min_px: int = 8

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -138,7 +139,8 @@ class PlannerTrialRunner(OracleTrialRunner):
                 self._video.set_wrist(frame.rgb)
             if self.perception.initialised:
                 self.perception.step(frame)
-            elif self._target_world_pts is not None and self.reacquisitions < self.cfg.max_reacquisitions:
+            elif (self._target_world_pts is not None or self._anchor is not None) \
+                    and self.reacquisitions < self.cfg.max_reacquisitions:
                 status = "reacquired"
                 if self.cfg.reacquire_from == "hull":  # the earlier rule (an ablation): every attempt counts
                     self.reacquisitions += 1
@@ -150,6 +152,8 @@ class PlannerTrialRunner(OracleTrialRunner):
                 self._fresh = self._tracked = False
                 return "not_tracking"
             self._remember(frame, base)
+            if status == "tracked":  # not from a re-acquired mask: it may have caught something else
+                self._refresh_anchor(frame, base)
             self._tracked = True
         except EmptyCloudError as exc:  # the mask was tracked, but too little depth on it for grasps
             self._fresh, self._tracked = False, True
@@ -160,6 +164,26 @@ class PlannerTrialRunner(OracleTrialRunner):
             logger.info("perception step failed: %s", exc)
             status = f"{'reacquire_failed' if status == 'reacquired' else 'lost'}: {exc}"
         return status
+
+    def _refresh_anchor(self, frame, base) -> None:
+        """Build the re-acquisition prism (:class:`TargetAnchor`) from this tracked frame's cloud when there
+        is none yet or this cloud is nearer than ``reacquire_refresh_ratio`` of the range the prism came
+        from (the stereo's depth error grows with the range squared)."""
+        c = self.cfg
+        out = self.perception.last_output
+        if out is None:
+            return
+        camera = (base[0].numpy() @ frame.T_base_from_cam)[:3, 3]
+        sigma = c.reacquire_disparity_px / (float(frame.K_ir[0, 0]) * float(frame.baseline_m))
+        if len(out.object_points) < 3:  # a far target without depth on its mask: around its mask's ray
+            point = self._mask_centre_world() if self._anchor is None else None
+            if point is not None and c.reacquire_without_cloud:
+                self._anchor = TargetAnchor.around_point(point.numpy(), c.reacquire_margin_m, camera, sigma)
+            return
+        range_m = float(np.linalg.norm(np.median(self._target_world_pts, axis=0) - camera))
+        if self._anchor is not None and range_m >= c.reacquire_refresh_ratio * self._anchor.range_m:
+            return
+        self._anchor = TargetAnchor.from_points(self._target_world_pts, c.reacquire_margin_m, camera, sigma)
 
     def _reacquire(self, frame, base) -> None:
         """Restart the tracker on the lost target: the pixels whose stereo depth falls into the cylinder
@@ -183,6 +207,10 @@ class PlannerTrialRunner(OracleTrialRunner):
                 self.cfg.reacquire_min_px)
             if mask is not None:
                 return
+        if self._target_world_pts is None:  # a prism around a mask's ray, nothing in it with depth
+            from quadwbg_ms.perception import TargetOutOfViewError
+
+            raise TargetOutOfViewError("no target depth in the expected place")
         self._reacquire_hull(frame, cam_from_world)
 
     def _reacquire_hull(self, frame, cam_from_world: np.ndarray) -> None:
@@ -233,8 +261,9 @@ class PlannerTrialRunner(OracleTrialRunner):
         self.perception.lose_target()
         self._fresh = False
         self._forget_grasps()
-        if self._target_world_pts is not None:
-            self._anchor = TargetAnchor.from_points(self._target_world_pts, self.cfg.regrasp_search_margin_m)
+        if self._target_world_pts is not None:  # range 0: kept until the target is re-acquired in it
+            anchor = TargetAnchor.from_points(self._target_world_pts, self.cfg.regrasp_search_margin_m)
+            self._anchor = None if anchor is None else replace(anchor, range_m=0.0)
 
     def _look_at(self, u, target_world: torch.Tensor | None) -> None:
         """One look-at step on a world point, with the body's own motion fed forward: the point's
@@ -327,8 +356,7 @@ class PlannerTrialRunner(OracleTrialRunner):
         frame = frame_from_obs(obs, world_from_base=base[0].numpy())
         self.perception.reset(frame, Annotation.from_mask(target_mask(obs, self._actor_id, "rgb")))
         self._remember(frame, base)
-        if self._target_world_pts is not None:
-            self._anchor = TargetAnchor.from_points(self._target_world_pts, c.reacquire_margin_m)
+        self._refresh_anchor(frame, base)
         if self._video is not None:
             self._video.set_wrist(frame.rgb)
         return u, record, base

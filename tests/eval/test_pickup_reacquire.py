@@ -36,3 +36,40 @@ def test_image_region_covers_the_projected_cylinder_and_nothing_behind_the_camer
     behind = cam_from_world.copy()
     behind[:3, 3] = [0.0, 0.05, -1.0]
     assert not a.image_region(K, behind, (240, 320)).any()
+
+
+def test_a_far_cloud_gives_a_prism_stretched_along_the_line_of_sight():
+    """Stereo depth at range r is uncertain by about sigma * r^2 along the camera's ray: the prism reaches
+    that far before and behind the cloud, and no farther to the side."""
+    cloud = _cloud((2.0, 0.0), 0.03, 0.08)
+    camera = np.array([0.0, 0.0, 0.6])
+    sigma = 0.5 / (333.0 * 0.055)  # 0.5 px of disparity, 333 px focal length, 55 mm baseline
+    a = TargetAnchor.from_points(cloud, 0.03, camera, sigma)
+    r = np.linalg.norm(np.median(cloud, axis=0) - camera)
+    assert np.isclose(a.range_m, r) and np.allclose(a.along, [1.0, 0.0], atol=0.01)
+    assert np.isclose(a.along_m, sigma * r ** 2 * np.linalg.norm(np.median(cloud, axis=0)[:2]) / r)
+    assert 0.09 < a.along_m < 0.13
+    behind, before, side = [2.0 + a.along_m + 0.05, 0.0, 0.04], [2.0 - a.along_m - 0.05, 0.0, 0.04], [2.0, 0.1, 0.04]
+    far_behind = [2.0 + a.along_m + a.radius_m + 0.01, 0.0, 0.04]
+    assert a.contains(np.array([behind, before, side, far_behind])).tolist() == [True, True, False, False]
+    cyl = TargetAnchor.from_points(cloud, 0.03)
+    assert cyl.along_m == 0.0 and not cyl.contains(np.array([behind]))[0] and np.isinf(cyl.range_m)
+    # seen from the side (camera on +y looking along -y) the prism covers a wider image area than the cylinder
+    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+    cam_from_world = np.eye(4)
+    cam_from_world[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]])
+    cam_from_world[:3, 3] = -cam_from_world[:3, :3] @ np.array([2.0, 1.5, 0.04])
+    wide, narrow = a.image_region(K, cam_from_world, (240, 320)), cyl.image_region(K, cam_from_world, (240, 320))
+    assert (narrow & ~wide).sum() == 0
+    us_w, us_n = np.nonzero(wide)[1], np.nonzero(narrow)[1]
+    assert (us_w.max() - us_w.min()) - (us_n.max() - us_n.min()) > 300 * 2 * a.along_m / 1.5 * 0.8
+
+
+def test_a_target_without_a_cloud_gets_a_prism_around_its_mask_ray_point():
+    camera = np.array([0.0, 0.0, 0.6])
+    point = np.array([1.5, 0.5, 0.78])  # a plum's mask ray point on a 0.75 m table
+    a = TargetAnchor.around_point(point, 0.03, camera, 0.5 / (333.0 * 0.055))
+    assert np.allclose(a.centre, point) and np.isclose(a.radius_m, 0.06) and np.isinf(a.range_m)
+    assert a.along_m > 0.03 and np.allclose(a.along, point[:2] / np.linalg.norm(point[:2]))
+    table_top, plum_top, beside = [1.5, 0.5, 0.75], [1.5, 0.5, 0.8], [1.5, 0.62, 0.78]
+    assert a.contains(np.array([table_top, plum_top, beside]), above_bottom_m=0.015).tolist() == [False, True, False]
