@@ -195,3 +195,91 @@ def test_report_puts_the_papers_row_beside_each_planner():
     assert paper[("masked_depth", "Long Box")] == 28.57 and paper[("mine", "Long Box")] == "–"
     assert paper[("masked_depth", "mean (std)")] == "57.3 (14.53)" and paper[("gorm", "mean (std)")] == "87.9 (3.46)"
     assert [r[2] for r in rows if r[1] == "Long Box"] == ["75.0 (4)"] * 4
+
+
+def _stub_runner(cfg=None):
+    """A trial runner without a simulator: only what the re-acquisition prism reads (``_remember``,
+    ``_refresh_anchor``, ``_reacquire``) on a stub perception whose last output is set by the test."""
+    from types import SimpleNamespace
+
+    from quadwbg_ms.perception import StereoConfig
+
+    r = PlannerTrialRunner.__new__(PlannerTrialRunner)
+    r.cfg = cfg or PickupPlannerConfig()
+    r._anchor, r._target_world_pts, r._fresh = None, None, False
+    r.perception = SimpleNamespace(last_output=None, config=SimpleNamespace(stereo=StereoConfig()))
+    return r
+
+
+def _looking_along_x(camera_xyz):
+    """A frame whose IR-left camera (OpenCV axes) sits at ``camera_xyz`` looking along world +x (base = world)."""
+    from types import SimpleNamespace
+
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    T[:3, 3] = camera_xyz
+    K = np.array([[333.0, 0.0, 212.0], [0.0, 333.0, 120.0], [0.0, 0.0, 1.0]])
+    frame = SimpleNamespace(T_base_from_cam=T, K_ir=K, baseline_m=0.055, ir_left=np.zeros((240, 424), np.uint8))
+    return frame, torch.eye(4, dtype=torch.float64)[None]
+
+
+def _output(points_cam, mask=None, depth=None):
+    from types import SimpleNamespace
+
+    mask = np.zeros((240, 424), bool) if mask is None else mask
+    return SimpleNamespace(object_points=np.asarray(points_cam, dtype=np.float64).reshape(-1, 3), mask=mask,
+                           depth_m=np.zeros((240, 424)) if depth is None else depth, grasps=None)
+
+
+def test_reacquisition_prism_follows_the_nearest_tracked_cloud_and_starts_without_one():
+    """Where the lost target is searched (session 22): a first frame with a mask but no depth on it gives a
+    prism around the mask's ray; the first cloud replaces it, stretched along the line of sight by the
+    stereo's depth error at its range; a cloud only a little nearer keeps it, a much nearer one (less
+    depth error) rebuilds it; the prism a failed grasp leaves is kept; without a cloud and nothing with
+    depth in the prism, the re-acquisition reports the target out of view instead of failing."""
+    from quadwbg_ms.perception import TargetOutOfViewError
+
+    r = _stub_runner()
+    frame, base = _looking_along_x([0.0, 0.0, 0.8])
+    mask = np.zeros((240, 424), bool)
+    mask[118:123, 210:215] = True  # a target straight ahead, no depth on it; the table around it at 2.5 m
+    depth = np.zeros((240, 424))
+    depth[115:126, 207:218] = 2.5
+    depth[mask] = 0.0
+    r.perception.last_output = _output(np.zeros((0, 3)), mask, depth)
+    r._remember(frame, base)
+    r._refresh_anchor(frame, base)
+    a = r._anchor
+    assert a is not None and np.isinf(a.range_m) and a.centre[0] == pytest.approx(2.5, abs=0.02)
+    assert a.along == pytest.approx([1.0, 0.0], abs=1e-6) and a.along_m > 0.0
+
+    def cloud_at(x):  # a 6 cm ball of points straight ahead, x metres away (camera frame: z forward)
+        rng = np.random.default_rng(0)
+        return np.stack([rng.uniform(-0.03, 0.03, 200), rng.uniform(-0.03, 0.03, 200),
+                         x + rng.uniform(-0.03, 0.03, 200)], 1)
+
+    for x, rebuilt in ((2.4, True), (2.2, False), (1.5, True)):
+        before = r._anchor
+        r.perception.last_output = _output(cloud_at(x))
+        r._remember(frame, base)
+        r._refresh_anchor(frame, base)
+        assert (r._anchor is not before) == rebuilt, x
+        assert r._anchor.range_m == pytest.approx(x if rebuilt else before.range_m, abs=0.01)
+    sigma = r.cfg.reacquire_disparity_px / (333.0 * 0.055)
+    assert r._anchor.along_m == pytest.approx(sigma * r._anchor.range_m ** 2, rel=0.05)  # ~3 cm at 1.5 m
+    r._search_again = PlannerTrialRunner._search_again.__get__(r)
+    r.perception.lose_target = lambda: None
+    r._forget_grasps = lambda: None
+    r._search_again()
+    kept = r._anchor
+    assert kept.range_m == 0.0 and kept.along_m == 0.0
+    r.perception.last_output = _output(cloud_at(0.6))
+    r._remember(frame, base)
+    r._refresh_anchor(frame, base)
+    assert r._anchor is kept
+
+    r = _stub_runner()
+    r._anchor = a  # the mask-ray prism, no cloud yet, and nothing with depth inside it in this frame
+    r.perception.reacquire_in_region = lambda frame, region, accept, min_px: None
+    with pytest.raises(TargetOutOfViewError):
+        r._reacquire(frame, base)
