@@ -207,16 +207,18 @@ class PlannerTrialRunner(OracleTrialRunner):
                 self.cfg.reacquire_min_px)
             if mask is not None:
                 return
-        if self._target_world_pts is None:  # a prism around a mask's ray, nothing in it with depth
-            from quadwbg_ms.perception import TargetOutOfViewError
-
-            raise TargetOutOfViewError("no target depth in the expected place")
         self._reacquire_hull(frame, cam_from_world)
 
     def _reacquire_hull(self, frame, cam_from_world: np.ndarray) -> None:
-        """Re-acquire on the convex hull of the last tracked cloud, moved into this camera frame."""
-        from quadwbg_ms.perception import transform_points
+        """Re-acquire on the convex hull of the last tracked cloud, moved into this camera frame.
 
+        Raises:
+            TargetOutOfViewError: no cloud was tracked yet (only a prism around a mask's ray).
+        """
+        from quadwbg_ms.perception import TargetOutOfViewError, transform_points
+
+        if self._target_world_pts is None:
+            raise TargetOutOfViewError("no target depth in the expected place")
         self.perception.reacquire(frame, transform_points(cam_from_world, self._target_world_pts))
 
     def _remember(self, frame, base: torch.Tensor) -> None:

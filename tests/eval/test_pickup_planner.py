@@ -283,3 +283,5 @@ def test_reacquisition_prism_follows_the_nearest_tracked_cloud_and_starts_withou
     r.perception.reacquire_in_region = lambda frame, region, accept, min_px: None
     with pytest.raises(TargetOutOfViewError):
         r._reacquire(frame, base)
+    with pytest.raises(TargetOutOfViewError):  # the hull rule (an ablation) has no cloud to project either
+        r._reacquire_hull(frame, np.eye(4))
