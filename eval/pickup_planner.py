@@ -15,7 +15,7 @@ lag/noise fitted to the model-based legged controller, see ``quadwbg_ms.control.
    camera on the target centroid; a new frame is rendered and tracked, and grasps are detected
    once the target is within ``detect_within_m`` of the camera; the look-at feeds the body's own
    (odometry) motion forward; a target the tracker loses is re-acquired where it stands: the
-   pixels whose stereo depth falls into a cylinder around the first frame's target cloud, completed
+   pixels whose stereo depth falls into a prism around its nearest tracked cloud, completed
    by GrabCut (the last tracked cloud's hull, moved by the robot's known motion, when there is no
    depth on it). The observation's arm joints are
    the ready pose's: the shipped planners were trained (on the twin) with the arm held there, and
@@ -96,7 +96,7 @@ class PickupPlannerConfig(PickupOracleConfig):
     look_at_feedforward: bool = True
     """Feed the body's own motion forward into the look-at controller (False: feedback only)."""
     reacquire_from: str = "cylinder"
-    """Where a lost target is searched: ``cylinder`` (around the first frame's cloud, see
+    """Where a lost target is searched: ``cylinder`` (the prism around the nearest tracked cloud, see
     :class:`~quadwbg_ms.eval.pickup_reacquire.TargetAnchor`) or ``hull`` (the last tracked cloud's projected hull, every
     attempt counted: the rule before, kept as an ablation)."""
     reacquire_margin_m: float = 0.03

@@ -186,10 +186,11 @@ class PlannerTrialRunner(OracleTrialRunner):
         self._anchor = TargetAnchor.from_points(self._target_world_pts, c.reacquire_margin_m, camera, sigma)
 
     def _reacquire(self, frame, base) -> None:
-        """Restart the tracker on the lost target: the pixels whose stereo depth falls into the cylinder
-        around the first frame's cloud (:class:`TargetAnchor`), above its bottom, completed by GrabCut
-        (:meth:`Perception.reacquire_in_region`); without enough of them (no depth on the target, e.g.
-        transparent) the convex hull of the last tracked cloud, moved by the robot's known motion.
+        """Restart the tracker on the lost target: the pixels whose stereo depth falls into the prism
+        around its nearest tracked cloud (:class:`TargetAnchor`, :meth:`_refresh_anchor`), above its bottom,
+        completed by GrabCut (:meth:`Perception.reacquire_in_region`); without enough of them (no depth on
+        the target, e.g. transparent) the convex hull of the last tracked cloud, moved by the robot's known
+        motion.
 
         Raises:
             PerceptionError: the target is not in view (nothing re-acquired).

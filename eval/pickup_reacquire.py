@@ -9,11 +9,24 @@ several centimetres before or behind the target); its image region and its point
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 __all__ = ["TargetAnchor"]
+
+
+def _line_of_sight(centre: np.ndarray, camera_world: np.ndarray,
+                   depth_sigma_per_m2: float) -> tuple[np.ndarray, float, float]:
+    """The horizontal direction from the camera to ``centre`` (unit, or 0 when straight below or above),
+    the half-length of the depth uncertainty along it (``depth_sigma_per_m2 · range²``, projected onto
+    the horizontal) and the range (m). Shape: (3,), (3,) -> (2,), float, float."""
+    sight = centre - np.asarray(camera_world, dtype=np.float64).reshape(3)
+    range_m = float(np.linalg.norm(sight))
+    flat = float(np.linalg.norm(sight[:2]))
+    if flat <= 1e-6:
+        return np.zeros(2), 0.0, range_m
+    return sight[:2] / flat, float(depth_sigma_per_m2 * range_m * flat), range_m
 
 
 @dataclass(frozen=True)
@@ -57,15 +70,10 @@ class TargetAnchor:
         centre = np.median(pts, axis=0)
         spread = float(np.percentile(np.linalg.norm(pts[:, :2] - centre[:2], axis=1), 95))
         z_lo, z_hi = np.percentile(pts[:, 2], [2, 98])
-        along, along_m, range_m = np.zeros(2), 0.0, float("inf")
-        if camera_world is not None:
-            sight = centre - np.asarray(camera_world, dtype=np.float64).reshape(3)
-            range_m = float(np.linalg.norm(sight))
-            flat = float(np.linalg.norm(sight[:2]))
-            if flat > 1e-6:
-                along, along_m = sight[:2] / flat, depth_sigma_per_m2 * range_m ** 2 * flat / max(range_m, 1e-9)
+        along, along_m, range_m = (np.zeros(2), 0.0, float("inf")) if camera_world is None else \
+            _line_of_sight(centre, camera_world, depth_sigma_per_m2)
         return cls(centre, float(np.clip(spread, 0.03, 0.15)) + margin_m, float(z_lo) - 0.01, float(z_hi) + margin_m,
-                   along, float(along_m), range_m)
+                   along, along_m, range_m)
 
     @classmethod
     def around_point(cls, point_world: np.ndarray, margin_m: float, camera_world: np.ndarray,
@@ -76,10 +84,8 @@ class TargetAnchor:
         2 cm below the point (the support's top lies lower for any object wider than 4 cm) to 30 cm above.
         Its ``range_m`` is infinite: any cloud replaces it. Shape: (3,), (3,)."""
         point = np.asarray(point_world, dtype=np.float64).reshape(3)
-        ring = point + 1e-3 * np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-        anchor = cls.from_points(ring, margin_m, camera_world, depth_sigma_per_m2)
-        return replace(anchor, centre=point, z_lo_m=float(point[2]) - 0.02, z_hi_m=float(point[2]) + 0.3,
-                       range_m=float("inf"))
+        along, along_m, _ = _line_of_sight(point, camera_world, depth_sigma_per_m2)
+        return cls(point, 0.03 + margin_m, float(point[2]) - 0.02, float(point[2]) + 0.3, along, along_m)
 
     def _ends(self) -> np.ndarray:
         """The segment's two ends (world x, y). Shape: (2, 2)."""
